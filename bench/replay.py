@@ -6,9 +6,19 @@
    and messages/s, median of ``--runs`` runs, on the bundled demo capture
    (fixtures/sim/demo, 240 s) and on a longer simulated dive (config/scenarios/
    survey-1000m.yaml, simulated into a temporary directory first; ``--no-long`` skips it).
-2. pty replay schedule accuracy at ``--speed 10``: the demo capture written into real ptys
-   on the absolute schedule, each read back by a ``cat`` process; lateness of each
-   chunk's write vs its scheduled instant (p50 / p99 / max).
+2. pty replay schedule accuracy at ``--pty-speed`` (default 10) for ``--pty-seconds`` of
+   wall time: the capture (the demo's, or the 40-minute dive when that is longer than the
+   demo) written into real ptys on the absolute schedule, each read back by a ``cat``
+   process; lateness of each chunk's write vs its scheduled instant (p50 / p99 / max),
+   the drift (median lateness of the first vs the last minute, and its slope), and
+   beside it, in a second process at the same time, a bare sleep loop on the same
+   schedule: the machine's own wake-up lateness, the floor under any pacing.
+   ``--pty-speed 1 --pty-seconds 600`` is the issue's 10 minutes at real time.
+
+With ``--speed max`` the profile of where the time goes is printed too: the same replay
+cut into its stages (read + merge the capture; each port's decoder fed chunk by chunk; the
+tracker fed the messages in arrival order; the output formatters), each timed alone, best
+of ``--runs``, then the top functions of one full run under cProfile.
 """
 
 from __future__ import annotations
@@ -50,8 +60,115 @@ def speed_max(capture: Path, config: str | None, runs: int) -> None:
           f"{statistics.median(mps):.0f} messages/s  (median of {runs})")
 
 
-def pty_accuracy(seconds: float, speed: float) -> None:
-    inp = open_input(DEMO)
+def profile_stages(capture: Path, config: str | None, runs: int) -> None:
+    """Where the time of ``--speed max`` goes, stage by stage (best of ``runs``)."""
+    import cProfile
+    import io
+    import pstats
+
+    from navd.pipeline import Pipeline
+
+    inp = open_input(capture)
+    cfg = build_config(inp, config)
+
+    def best(fn) -> float:  # type: ignore[no-untyped-def]
+        ts = []
+        for _ in range(runs):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+        return min(ts)
+
+    chunks: list[tuple[str, bytes, float]] = []
+    t_read = best(lambda: chunks.__setitem__(slice(None), list(open_input(capture).chunks())))
+    duration = chunks[-1][2] - chunks[0][2]
+    msgs: list = []
+    per_port: dict[str, float] = {}
+    for port in Pipeline(cfg).decoders:
+        mine = [(d, t) for p, d, t in chunks if p == port]
+
+        def dec(port: str = port, mine: list[tuple[bytes, float]] = mine) -> None:
+            feed = Pipeline(cfg).decoders[port].feed
+            for d, t in mine:
+                feed(d, t)
+
+        per_port[port] = best(dec)
+
+    def decode_all() -> None:
+        p = Pipeline(cfg)
+        decode = p.decode
+        for port, d, t in chunks:
+            decode(port, d, t)
+
+    t_decode = best(decode_all)
+    p0 = Pipeline(cfg)
+    msgs[:] = [m for port, d, t in chunks for m in p0.decode(port, d, t)]
+    sols: list = []
+
+    def track_all() -> None:
+        p = Pipeline(cfg)
+        sols[:] = [s for m in msgs for s in p.track("", m)]
+
+    t_track = best(track_all)
+
+    def outputs_all() -> None:
+        p = Pipeline(cfg)
+        for s in sols:
+            p.outputs_for(s)
+
+    t_out = best(outputs_all)
+    t_full = best(lambda: replay_in_process(cfg, iter(chunks), dead_reckoning=False))
+    print(f"  where the time goes ({capture.name}, {duration:.0f} s of capture; best of {runs}):")
+    rows = [("read + merge the capture", t_read),
+            ("decode, all ports (Pipeline.decode: + health)", t_decode)]
+    rows += [(f"  decoder {p} ({sum(1 for c in chunks if c[0] == p)} chunks)", t)
+             for p, t in per_port.items()]
+    rows += [(f"tracker ({len(msgs)} messages -> {len(sols)} solutions)", t_track),
+             ("output formatting", t_out), ("replay_in_process, all of it", t_full)]
+    for what, t in rows:
+        print(f"    {what:<44} {t * 1e3:8.1f} ms  {t / duration * 1e6:7.1f} us per s of dive")
+    prof = cProfile.Profile()
+    prof.enable()
+    replay_in_process(cfg, iter(chunks), dead_reckoning=False)
+    prof.disable()
+    out = io.StringIO()
+    pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(12)
+    lines = [ln for ln in out.getvalue().splitlines() if ln.strip()]
+    start = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls"))
+    print("    cProfile, top functions by own time (one full run, profiler overhead included):")
+    for ln in lines[start : start + 13]:
+        print("      " + ln.replace(str(ROOT) + "/", ""))
+
+
+def _control_loop(offsets: list[float], start: float, out: str) -> None:
+    """The machine's own floor: sleep to each instant of the same schedule, write nothing,
+    and record how late each wake-up was (run beside the player, in another process)."""
+    import array
+
+    clock = time.perf_counter
+    lat = array.array("d")
+    for off in offsets:
+        due = start + off
+        wait = due - clock()
+        if wait > 0:
+            time.sleep(wait)
+        lat.append(clock() - due)
+    with open(out, "wb") as f:
+        lat.tofile(f)
+
+
+def _pct(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(q / 100.0 * len(s)))]
+
+
+def pty_accuracy(capture: Path, seconds: float, speed: float) -> None:
+    """Write ``seconds`` of ``capture`` into ptys at ``speed`` (``cat`` readers), with a
+    bare sleep loop on the same schedule in a second process, side by side."""
+    import array
+    import multiprocessing
+
+    inp = open_input(capture)
     chunks = list(inp.chunks())
     t0 = chunks[0][2]
     chunks = [c for c in chunks if c[2] - t0 <= seconds * speed]
@@ -62,22 +179,54 @@ def pty_accuracy(seconds: float, speed: float) -> None:
         subprocess.Popen(["cat", p.path], stdout=subprocess.DEVNULL)
         for p in player.ports.values()
     ]
-    try:
-        time.sleep(0.3)
-        sched = Schedule([c[2] for c in chunks], speed, None)
-        st = player.play(chunks, sched, time.perf_counter() + 0.1)
-        drained = player.wait_drained(5.0)
-    finally:
-        for r in readers:
-            r.terminate()
-            r.wait(timeout=5)
-        player.close()
-    lat = sorted(st.lateness_s)
-    print(f"  {st.chunks} chunks, {st.bytes} bytes, {st.recorded_s:.0f} s recorded at x{speed:g} "
-          f"in {st.wall_s:.2f} s (schedule {sched.duration_wall_s:.2f} s); "
-          f"{'all read' if drained else 'NOT all read'}")
-    print(f"    write lateness vs schedule: p50 {st.percentile(50) * 1e3:.3f} ms, "
-          f"p99 {st.percentile(99) * 1e3:.3f} ms, max {lat[-1] * 1e3:.3f} ms")
+    sched = Schedule([c[2] for c in chunks], speed, None)
+    offsets = [sched.offset(c[2]) for c in chunks]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "control.f64")
+        try:
+            time.sleep(0.3)
+            start = time.perf_counter() + 0.5
+            ctl = multiprocessing.get_context("fork").Process(
+                target=_control_loop, args=(offsets, start, out)
+            )
+            ctl.start()
+            st = player.play(chunks, sched, start)
+            drained = player.wait_drained(5.0)
+            ctl.join(timeout=seconds + 30)
+        finally:
+            for r in readers:
+                r.terminate()
+                r.wait(timeout=5)
+            player.close()
+        control = array.array("d")
+        with open(out, "rb") as f:
+            control.frombytes(f.read())
+    lat = st.lateness_s
+    print(f"  {capture.name}: {st.chunks} chunks, {st.bytes} bytes, {st.recorded_s:.0f} s "
+          f"recorded at x{speed:g} in {st.wall_s:.2f} s (schedule {sched.duration_wall_s:.2f} "
+          f"s); {'all read' if drained else 'NOT all read'}")
+    print(f"    write lateness vs schedule: p50 {_pct(lat, 50) * 1e3:.3f} ms, "
+          f"p99 {_pct(lat, 99) * 1e3:.3f} ms, max {max(lat) * 1e3:.3f} ms")
+    # drift: does lateness accumulate? medians of the first and the last minute (wall)
+    # of writes, and the least-squares slope of lateness over the schedule
+    win = min(60.0, sched.duration_wall_s / 4)
+    first = [x for x, o in zip(lat, offsets, strict=True) if o <= win]
+    last = [x for x, o in zip(lat, offsets, strict=True) if o >= offsets[-1] - win]
+    n = len(lat)
+    mo = sum(offsets) / n
+    ml = sum(lat) / n
+    var = sum((o - mo) ** 2 for o in offsets)
+    slope = sum((o - mo) * (x - ml) for o, x in zip(offsets, lat, strict=True)) / var
+    print(f"    drift: median lateness {_pct(first, 50) * 1e3:.3f} ms in the first {win:.0f} s, "
+          f"{_pct(last, 50) * 1e3:.3f} ms in the last {win:.0f} s; slope "
+          f"{slope * 3600e3:+.3f} ms per hour of schedule")
+    if len(control) == n:
+        c = list(control)
+        print(f"    beside it, a bare sleep loop on the same schedule (no pty, no write): "
+              f"p50 {_pct(c, 50) * 1e3:.3f} ms, p99 {_pct(c, 99) * 1e3:.3f} ms, "
+              f"max {max(c) * 1e3:.3f} ms: the machine's floor")
+    else:
+        print(f"    (the control loop recorded {len(control)} of {n} wake-ups)")
 
 
 def main() -> int:
@@ -89,15 +238,21 @@ def main() -> int:
     a = ap.parse_args()
     print("navd replay --speed max (in process):")
     speed_max(DEMO, str(DEMO / "navd.yaml"), a.runs)
-    if not a.no_long:
-        from navd.simulate.scenario import load_scenario, run_scenario
+    profile_stages(DEMO, str(DEMO / "navd.yaml"), a.runs)
+    demo_s = 240.0
+    need_long = not a.no_long or a.pty_seconds * a.pty_speed > demo_s
+    with tempfile.TemporaryDirectory() as tmp:
+        long_capture = Path(tmp) / "survey-1000m"
+        if need_long:
+            from navd.simulate.scenario import load_scenario, run_scenario
 
-        with tempfile.TemporaryDirectory() as tmp:
             scn = load_scenario(ROOT / "config" / "scenarios" / "survey-1000m.yaml")
-            run_scenario(scn, tmp)
-            speed_max(Path(tmp), None, max(1, a.runs // 2))
-    print(f"pty replay schedule accuracy (x{a.pty_speed:g}, cat readers, no daemon):")
-    pty_accuracy(a.pty_seconds, a.pty_speed)
+            run_scenario(scn, long_capture)
+        if not a.no_long:
+            speed_max(long_capture, None, max(1, a.runs // 2))
+        print(f"pty replay schedule accuracy (x{a.pty_speed:g}, cat readers, no daemon):")
+        capture = long_capture if a.pty_seconds * a.pty_speed > demo_s else DEMO
+        pty_accuracy(capture, a.pty_seconds, a.pty_speed)
     return 0
 
 

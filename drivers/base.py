@@ -56,15 +56,24 @@ class StreamBuffer:
     ``append(data, t_rx)`` adds a chunk; ``t_at(i)`` is the arrival time of the chunk holding
     buffer index ``i``; ``consume(n)`` drops the first ``n`` bytes. Decoders frame on
     ``self.data`` (a bytearray) and consume what they used or skipped.
+
+    Two hints let :meth:`Decoder.feed` skip a decode pass that could not complete anything
+    (most chunks of a serial port end mid-frame): ``need``, the length the buffer must
+    reach before the frame at its start can be judged (a binary decoder sets it when it
+    stops at an incomplete frame), and ``line_max``, set by :func:`iter_lines` when the
+    buffer holds no line terminator: nothing happens until one arrives or the buffer grows
+    past it. Both are 0 (unknown) until a decoder sets them; ``feed`` clears them.
     """
 
-    __slots__ = ("_offsets", "_start", "_times", "data")
+    __slots__ = ("_offsets", "_start", "_times", "data", "line_max", "need")
 
     def __init__(self) -> None:
         self.data = bytearray()
         self._start = 0  # absolute stream offset of data[0]
         self._offsets: list[int] = []  # absolute offset of each chunk's first byte
         self._times: list[float] = []
+        self.need = 0
+        self.line_max = 0
 
     def __len__(self) -> int:
         return len(self.data)
@@ -118,7 +127,16 @@ class Decoder(ABC):
     def feed(self, data: bytes, t_rx: float) -> list[Message]:
         """Add a chunk received at ``t_rx`` (UNIX s) and return every completed message."""
         self.stats.bytes_in += len(data)
-        self.buf.append(bytes(data), t_rx)
+        buf = self.buf
+        if type(data) is not bytes:
+            data = bytes(data)
+        buf.append(data, t_rx)
+        size = len(buf.data)
+        if size < buf.need or (
+            size <= buf.line_max and b"\n" not in data and b"\r" not in data
+        ):
+            return []  # exactly what a decode pass would conclude: nothing complete yet
+        buf.need = buf.line_max = 0
         out: list[Message] = []
         for _ in range(64):  # bounded: each failure drops a byte
             try:
@@ -199,6 +217,7 @@ def iter_lines(
             yield line, t
             continue
         if end < 0:
+            buf.line_max = max_len  # no terminator held: nothing to do until one comes
             return
         t = buf.t_at(0)
         line = bytes(data[:end])
@@ -207,6 +226,7 @@ def iter_lines(
         buf.consume(end + 1)
         if line:
             yield line, t
+    buf.line_max = max_len  # empty
 
 
 def split_nmea(line: bytes, require_checksum: bool = True) -> tuple[str | None, str]:

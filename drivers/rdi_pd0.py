@@ -444,6 +444,7 @@ class Pd0Decoder(Decoder):
         out: list[Message] = []
         pos = 0  # everything before pos is used or discarded
         used = 0  # bytes of pos that were valid records
+        need = 0  # bytes the record at pos needs before it can be judged
         find = data.find
         while True:
             i = find(0x7F, pos)
@@ -452,6 +453,7 @@ class Pd0Decoder(Decoder):
                 break
             if i + 6 > n:
                 pos = i  # maybe a header: wait for more
+                need = 6
                 break
             src = data[i + 1]
             if src != 0x7F and src != 0x79:
@@ -467,6 +469,7 @@ class Pd0Decoder(Decoder):
                 continue
             if i + hdr > n:
                 pos = i
+                need = hdr
                 break
             offs = _offsets_struct(nt).unpack_from(data, i + 6)
             prev = hdr - 2
@@ -484,6 +487,7 @@ class Pd0Decoder(Decoder):
             end = i + nb
             if end + 2 > n:
                 pos = i
+                need = nb + 2
                 break
             if (sum(data[i:end]) & 0xFFFF) != (data[end] | (data[end + 1] << 8)):
                 stats.checksum_errors += 1
@@ -503,6 +507,7 @@ class Pd0Decoder(Decoder):
                 stats.count(f"pd0.internal:{type(exc).__name__}")
         stats.discarded_bytes += pos - used
         buf.consume(pos)
+        buf.need = need
         return out
 
     # -- one ensemble ----------------------------------------------------------------

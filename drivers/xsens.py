@@ -540,6 +540,7 @@ class XsensDecoder(Decoder):
         out: list[Message] = []
         pos = 0
         skipped = 0
+        need = 0  # bytes the frame at pos needs before it can be judged
         while True:
             i = data.find(PREAMBLE, pos)
             if i < 0:
@@ -549,6 +550,7 @@ class XsensDecoder(Decoder):
             skipped += i - pos
             pos = i
             if n - i < 4:
+                need = 4
                 break
             if data[i + 1] != BID_MASTER:
                 pos = i + 1
@@ -558,6 +560,7 @@ class XsensDecoder(Decoder):
             hdr = 4
             if length == 0xFF:
                 if n - i < 6:
+                    need = 6
                     break
                 length = (data[i + 4] << 8) | data[i + 5]
                 hdr = 6
@@ -568,6 +571,7 @@ class XsensDecoder(Decoder):
                     continue
             end = i + hdr + length + 1
             if end > n:
+                need = end - i
                 break
             if sum(data[i + 1 : end]) & 0xFF:
                 stats.checksum_errors += 1
@@ -592,6 +596,7 @@ class XsensDecoder(Decoder):
         if skipped:
             stats.discarded_bytes += skipped
         buf.consume(pos)
+        buf.need = need
         return out
 
     def _mtdata2(self, data: bytearray, j: int, endp: int, t_rx: float) -> ImuSample | None:

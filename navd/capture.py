@@ -194,23 +194,44 @@ class CaptureReader:
             raise CaptureError(f"{self.name}: not a navd capture file (bad magic {magic!r})")
 
     def __iter__(self) -> Iterator[Chunk]:
+        for t_ns, data in self.records():
+            yield Chunk(t_ns, data)
+
+    def records(self, block: int = 1 << 20) -> Iterator[tuple[int, bytes]]:
+        """``(t_rx_ns, data)`` of every record, read in blocks of ``block`` bytes (the fast
+        path replay uses: no per-record read call, no Chunk object)."""
         f = self._f
+        unpack_from = RECORD.unpack_from
+        hsize = RECORD.size
+        buf = b""
+        pos = 0
+        eof = False
         while True:
-            head = f.read(RECORD.size)
-            if not head:
+            if len(buf) - pos < hsize and not eof:
+                more = f.read(block)
+                eof = not more
+                buf = buf[pos:] + more
+                pos = 0
+            if len(buf) - pos < hsize:
+                if len(buf) > pos:
+                    self._truncated("record header")
                 return
-            if len(head) < RECORD.size:
-                self._truncated("record header")
-                return
-            t_ns, n = RECORD.unpack(head)
+            t_ns, n = unpack_from(buf, pos)
             if n > MAX_RECORD:
                 self._truncated(f"record length {n} (corrupt)")
                 return
-            data = f.read(n)
-            if len(data) < n:
-                self._truncated(f"record of {n} bytes, {len(data)} present")
+            end = pos + hsize + n
+            while end > len(buf) and not eof:
+                more = f.read(max(block, end - len(buf)))
+                eof = not more
+                buf = buf[pos:] + more
+                end -= pos
+                pos = 0
+            if end > len(buf):
+                self._truncated(f"record of {n} bytes, {len(buf) - pos - hsize} present")
                 return
-            yield Chunk(t_ns, data)
+            yield t_ns, buf[pos + hsize : end]
+            pos = end
 
     def _truncated(self, what: str) -> None:
         self.truncated = True
@@ -270,23 +291,28 @@ def iter_merged(directory: str | os.PathLike[str]) -> Iterator[tuple[str, Chunk]
     Ties are broken by the manifest's port order, then by file order, so the merge is
     deterministic.
     """
+    for name, t_ns, data in iter_merged_records(directory):
+        yield name, Chunk(t_ns, data)
+
+
+def iter_merged_records(directory: str | os.PathLike[str]) -> Iterator[tuple[str, int, bytes]]:
+    """:func:`iter_merged` as ``(port, t_rx_ns, data)`` tuples (replay's fast path)."""
     import heapq
+    from operator import itemgetter
 
     manifest = read_manifest(directory)
-    readers = []
-    for name, info in manifest.ports.items():
-        readers.append((name, CaptureReader(Path(directory) / info.file)))
+    readers = [
+        (name, CaptureReader(Path(directory) / info.file)) for name, info in manifest.ports.items()
+    ]
     try:
 
-        def keyed(
-            idx: int, name: str, r: CaptureReader
-        ) -> Iterator[tuple[int, int, int, str, Chunk]]:
-            for seq, c in enumerate(r):
-                yield (c.t_rx_ns, idx, seq, name, c)
+        def tagged(name: str, r: CaptureReader) -> Iterator[tuple[str, int, bytes]]:
+            for t_ns, data in r.records():
+                yield name, t_ns, data
 
-        streams = [keyed(i, n, r) for i, (n, r) in enumerate(readers)]
-        for _t, _i, _s, name, chunk in heapq.merge(*streams):
-            yield name, chunk
+        # heapq.merge is stable: equal stamps come in manifest (iterable) order, then in
+        # file order
+        yield from heapq.merge(*(tagged(n, r) for n, r in readers), key=itemgetter(1))
     finally:
         for _, r in readers:
             r.close()

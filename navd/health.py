@@ -55,6 +55,22 @@ class SensorHealth:
     stats: DecoderStats | None = None
     _times: deque[float] = field(default_factory=lambda: deque(maxlen=_MAX_TIMES))
 
+    def on_chunk(self, nbytes: int, t: float) -> None:
+        """``nbytes`` read from the port at ``t``."""
+        self.bytes_in += nbytes
+        self.chunks += 1
+        self.t_last_chunk = t
+
+    def on_messages(self, n: int, t: float) -> None:
+        """``n`` messages completed at ``t``."""
+        if n <= 0:
+            return
+        self.messages += n
+        self.t_last_message = t
+        if self.t_first_message is None:
+            self.t_first_message = t
+        self._times.extend([t] * min(n, _MAX_TIMES))
+
     def state(self, now: float) -> str:
         if self.port_state != "open":
             return "down"
@@ -133,20 +149,10 @@ class HealthMonitor:
         self.sensors[port].stats = stats
 
     def on_chunk(self, port: str, nbytes: int, t: float) -> None:
-        s = self.sensors[port]
-        s.bytes_in += nbytes
-        s.chunks += 1
-        s.t_last_chunk = t
+        self.sensors[port].on_chunk(nbytes, t)
 
     def on_messages(self, port: str, n: int, t: float) -> None:
-        if n <= 0:
-            return
-        s = self.sensors[port]
-        s.messages += n
-        s.t_last_message = t
-        if s.t_first_message is None:
-            s.t_first_message = t
-        s._times.extend([t] * min(n, _MAX_TIMES))
+        self.sensors[port].on_messages(n, t)
 
     def on_overflow(self, port: str, n: int = 1) -> None:
         self.sensors[port].queue_overflow += n

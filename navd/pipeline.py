@@ -152,11 +152,13 @@ class Pipeline:
         """Bytes read from ``port`` at ``t_rx`` -> the messages they complete."""
         if self.now is None or t_rx > self.now:
             self.now = t_rx
-        if self.assume_open and self.health[port].port_state != "open":
+        s = self.health.sensors[port]
+        if self.assume_open and s.port_state != "open":
             self.health.on_port_state(port, "open", t_rx)
-        self.health.on_chunk(port, len(data), t_rx)
+        s.on_chunk(len(data), t_rx)
         msgs = self.decoders[port].feed(data, t_rx)
-        self.health.on_messages(port, len(msgs), t_rx)
+        if msgs:
+            s.on_messages(len(msgs), t_rx)
         return msgs
 
     def track(self, port: str, msg: Message) -> list[Solution]:

@@ -58,7 +58,7 @@ from typing import Any
 
 import yaml
 
-from navd.capture import Chunk, Manifest, PortInfo, iter_merged, read_manifest, utc_iso
+from navd.capture import Chunk, Manifest, PortInfo, iter_merged_records, read_manifest, utc_iso
 from navd.errors import CaptureError, ConfigError
 from navd.messages import Solution, UsblFix
 from navd.sources import Clock
@@ -86,8 +86,8 @@ class ReplayInput:
     def chunks(self) -> Iterator[tuple[str, bytes, float]]:
         """``(port, data, t_rx)`` in arrival order (the order the daemon read them)."""
         if self.directory is not None:
-            for port, c in iter_merged(self.directory):
-                yield port, c.data, c.t_rx
+            for port, t_ns, data in iter_merged_records(self.directory):
+                yield port, data, t_ns / 1e9
             return
         streams = [
             _keyed(i, name, raw_chunks(path, baud, self.raw_start))

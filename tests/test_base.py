@@ -85,3 +85,35 @@ def test_telegram_after_long_garbage_survives() -> None:
     b.append(b"x" * 420 + b"$" + b"y" * 95 + b"$GPHDT,1.0,T*00\r\n", 1.0)
     lines = [line for line, _ in iter_lines(b, 100, nmea_start)]
     assert lines[-1].endswith(b"$GPHDT,1.0,T*00")
+
+
+@pytest.mark.parametrize("driver", ["nmea", "xsens_mtdata2", "rdi_pd0"])
+def test_feed_skips_decode_passes_that_cannot_complete(driver: str) -> None:
+    """Fed byte by byte, a decoder runs its decode pass only when a frame could complete
+    (the buffer's ``need`` / ``line_max`` hints), and still yields every message exactly."""
+    from pathlib import Path
+
+    fixtures = Path(__file__).resolve().parents[1] / "fixtures"
+    sample = {
+        "nmea": (fixtures / "nmea" / "saab-r4.log", 2000),
+        "xsens_mtdata2": (fixtures / "xbus" / "testdata_1" / "output.bin", 2000),
+        "rdi_pd0": (fixtures / "pd0" / "RDI_test01.000", 4000),
+    }[driver]
+    data = sample[0].read_bytes()[: sample[1]]
+    whole = drivers.make_decoder(driver)
+    want = whole.feed(data, 1.0)
+    assert want
+    dec = drivers.make_decoder(driver)
+    passes = 0
+    inner = dec._decode
+
+    def counting():  # type: ignore[no-untyped-def]
+        nonlocal passes
+        passes += 1
+        return inner()
+
+    dec._decode = counting  # type: ignore[method-assign]
+    got = [m for i in range(len(data)) for m in dec.feed(data[i : i + 1], 1.0)]
+    assert got == want
+    assert dec.stats.as_dict() == whole.stats.as_dict() | {"bytes_in": len(data)}
+    assert passes < len(data) // 4, (passes, len(data))

@@ -159,12 +159,6 @@ class FusionConfig:
         )
 
 
-_ATTITUDE_LIMITS = (
-    ("roll_deg", -180.0, 180.0),
-    ("pitch_deg", -90.0, 90.0),
-    ("heading_deg", -360.0, 360.0),
-)
-
 _MAY_BE_ZERO = frozenset(
     {
         "usbl_sigma_slant_frac",
@@ -254,7 +248,13 @@ class FusionTracker(_TrackerBase):
     # ------------------------------------------------------------------ dispatch
 
     def on_message(self, msg: object) -> list[Solution]:
-        reason = self._implausible(msg)
+        if type(msg) is ImuSample:  # the 100 Hz stream: its own short path, same checks
+            reason = self._implausible_imu(msg)
+            if reason is None:
+                self._on_imu(msg)
+                return self._dvl_absent(msg.t_valid)
+        else:
+            reason = self._implausible(msg)
         if reason is not None:
             self.fstats.implausible[reason] = self.fstats.implausible.get(reason, 0) + 1
             return []
@@ -282,9 +282,29 @@ class FusionTracker(_TrackerBase):
             self._push(self._ship_heading, (msg.t_valid, msg.heading_deg * _D2R))
         return []
 
+    def _implausible_imu(self, m: ImuSample) -> str | None:
+        """:meth:`_implausible` for an ImuSample."""
+        t_valid = m.t_valid
+        if not math.isfinite(t_valid):
+            return None
+        if abs(t_valid - m.t_rx) > self.fusion.max_time_skew_s:
+            return "ImuSample.time"
+        v = m.roll_deg
+        if v is not None and not -180.0 <= v <= 180.0:
+            return "ImuSample.roll_deg"
+        v = m.pitch_deg
+        if v is not None and not -90.0 <= v <= 90.0:
+            return "ImuSample.pitch_deg"
+        v = m.heading_deg
+        if v is not None and not -360.0 <= v <= 360.0:
+            return "ImuSample.heading_deg"
+        return None
+
     def _implausible(self, msg: object) -> str | None:
         """Why a well-formed message is physically absurd (None if it is not): such a
         message is counted under that reason and never reaches the filter."""
+        if isinstance(msg, ImuSample):
+            return self._implausible_imu(msg)
         f = self.fusion
         t_valid = getattr(msg, "t_valid", None)
         t_rx = getattr(msg, "t_rx", None)
@@ -292,12 +312,7 @@ class FusionTracker(_TrackerBase):
             return None
         if abs(t_valid - t_rx) > f.max_time_skew_s:
             return f"{type(msg).__name__}.time"  # e.g. a sensor clock in 1980
-        if isinstance(msg, ImuSample):
-            for name, lo, hi in _ATTITUDE_LIMITS:
-                v = getattr(msg, name)
-                if v is not None and not (lo <= v <= hi):
-                    return f"ImuSample.{name}"
-        elif isinstance(msg, DvlVelocity):
+        if isinstance(msg, DvlVelocity):
             v = msg.vel_mps
             if v is not None and not math.hypot(*v) <= f.dvl_max_speed_mps:
                 return "DvlVelocity.speed"
