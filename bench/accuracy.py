@@ -7,7 +7,20 @@ through the drivers, and run, on exactly the same messages,
 - the paper's ECEF dead reckoning (``DeadReckoningTracker``, USBL used once),
 - the fusion filter (fixes at their time of validity),
 - the fusion filter fed fixes at their arrival time (what time of validity buys),
-- the RTS smoother (forward-backward, post-dive).
+- the RTS smoother (forward-backward, post-dive),
+- the issue's yardstick, "dead reckoning plus a two-state offset filter on the USBL": the
+  paper's dead reckoning plus a horizontal offset (random walk) updated by each fix at its
+  time of validity, with the same sigma model (a + b x the fix's depth as the slant) and a
+  chi-square gate; its random walk picked afterwards as the best of a grid (flattering the
+  yardstick, not the filter).
+
+And a sweep of the deep dive's USBL noise (``--tov-sweep``): the time-of-validity gain
+against arrival-time fusion as the fix noise falls below the delay error (speed x delay).
+
+Also printed: the same RMS after the first 10 minutes (the steady state, once the start's
+few fixes no longer dominate), and the causal bound for white fixes: the RMS over the
+dive of the running mean of the good fixes' errors (what an estimator that knew the
+motion exactly and averaged every fix so far would get), as a ratio to the raw RMS.
 
 Prints horizontal RMS / 95th percentile / max error, the filter/raw ratios, the outlier
 rejection figures and the consistency of the filter: mean NEES (horizontal, 2 dof) and
@@ -41,7 +54,7 @@ import drivers  # noqa: E402
 from navd import geodesy as g  # noqa: E402
 from navd.capture import iter_merged, read_manifest  # noqa: E402
 from navd.fusion.filter import FusionConfig, FusionTracker  # noqa: E402
-from navd.messages import Solution  # noqa: E402
+from navd.messages import Solution, UsblFix  # noqa: E402
 from navd.simulate import scenario as sim  # noqa: E402
 from navd.tracker import DeadReckoningTracker, Mounting, TrackerConfig  # noqa: E402
 
@@ -134,6 +147,66 @@ class Truth:
         return np.stack([(lat - tl) * m, dlon * n * np.cos(tl)], axis=1)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Position:
+    t_valid: float
+    lat_deg: float
+    lon_deg: float
+
+
+def offset_filter(
+    dr: list[Solution], fixes: list[UsblFix], info: dict[str, Any], q_m2_per_s: float
+) -> list[_Position]:
+    """The yardstick: dead reckoning + a two-state (north, east) offset, random walk
+    ``q_m2_per_s``, updated by each fix (at its t_valid, once it has arrived)."""
+    u = info["sensors"]["usbl"]
+    a, b = float(u.get("noise_floor_m", 1.0)), float(u.get("noise_fraction", 0.005))
+    td = np.array([s.t_valid for s in dr])
+    pending = sorted(fixes, key=lambda m: m.t_rx)
+    x = np.zeros(2)
+    P: float | None = None
+    t_last = 0.0
+    out: list[_Position] = []
+    k = 0
+    for s in dr:
+        while k < len(pending) and pending[k].t_rx <= s.t_valid:
+            m = pending[k]
+            k += 1
+            j = min(int(np.searchsorted(td, m.t_valid)), len(dr) - 1)
+            ref = dr[j]
+            dn, de, _ = g.geodetic_to_ned(
+                math.radians(m.lat_deg), math.radians(m.lon_deg), 0.0,
+                math.radians(ref.lat_deg), math.radians(ref.lon_deg), 0.0,  # type: ignore[arg-type]
+            )
+            z = np.array([dn, de])
+            r2 = (a + b * abs(m.depth_m or 0.0)) ** 2
+            if P is None:
+                x, P, t_last = z, r2, m.t_valid
+                continue
+            P += q_m2_per_s * max(0.0, m.t_valid - t_last)
+            t_last = max(t_last, m.t_valid)
+            if float(np.sum((z - x) ** 2)) / (P + r2) > 13.82:
+                continue
+            gain = P / (P + r2)
+            x = x + gain * (z - x)
+            P = (1.0 - gain) * P
+        if P is None or s.lat_deg is None or s.lon_deg is None:
+            continue
+        lat = math.radians(s.lat_deg)
+        out.append(_Position(
+            s.t_valid,
+            s.lat_deg + math.degrees(x[0] / float(g.meridian_radius(lat))),
+            s.lon_deg + math.degrees(x[1] / (float(g.prime_vertical_radius(lat)) * math.cos(lat))),
+        ))
+    return out
+
+
+def running_mean_bound(good: np.ndarray) -> float:
+    """RMS over the fixes of the running mean of the good fixes' (N, E) errors."""
+    c = np.cumsum(good, axis=0) / np.arange(1, len(good) + 1)[:, None]
+    return float(np.sqrt(np.mean(np.sum(c**2, axis=1))))
+
+
 def stats(err_ne: np.ndarray) -> dict[str, float]:
     e = np.hypot(err_ne[:, 0], err_ne[:, 1])
     return {
@@ -210,6 +283,30 @@ def evaluate(name: str, seed: int, work: Path) -> dict[str, Any]:
     res["smoother"] = stats(truth.errors_ne(smooth))
     arr = run_tracker(FusionTracker(tcfg, fusion_config(info, time_of_validity=False)), msgs)
     res["arrival"] = stats(truth.errors_ne(arr))
+    fix_msgs = [m for m in msgs if isinstance(m, UsblFix) and m.beacon_id == tcfg.usbl_beacon_id]
+    best = None
+    for q in (0.0, 1e-5, 1e-4, 1e-3, 1e-2, 3e-2, 1e-1):
+        o = stats(truth.errors_ne(offset_filter(dr, fix_msgs, info, q)))  # type: ignore[arg-type]
+        if best is None or o["rms"] < best[1]["rms"]:
+            best = (q, o)
+    assert best is not None
+    res["offset"], res["offset_q"] = best[1], best[0]
+    # the steady state: after the first 10 minutes
+    t_f = np.array([s.t_valid for s in filt])
+    t_f = t_f[(t_f >= truth.t[0]) & (t_f <= truth.t[-1])]
+    t_s = np.array([s.t_valid for s in smooth])
+    t_s = t_s[(t_s >= truth.t[0]) & (t_s <= truth.t[-1])]
+    e_s = truth.errors_ne(smooth)
+    late_f = e_f[t_f >= truth.t[0] + 600.0]
+    late_s = e_s[t_s >= truth.t[0] + 600.0]
+    good_t = np.array([float(r["t_valid_unix"]) for r in fixes if r["outlier"] == "False"])
+    late_raw = good[good_t >= truth.t[0] + 600.0] if len(good) else good
+    res["steady"] = {
+        "filter": stats(late_f) if len(late_f) else None,
+        "smoother": stats(late_s) if len(late_s) else None,
+        "raw": stats(late_raw) if len(late_raw) else None,
+    }
+    res["bound"] = running_mean_bound(good) if len(good) else math.nan
 
     # outliers: decisions on each fix (after the filter has finished)
     recs = [r for r in ft.fix_log if r.reason != "init"]
@@ -259,6 +356,36 @@ def evaluate(name: str, seed: int, work: Path) -> dict[str, Any]:
     return res
 
 
+def tov_sweep(name: str, seed: int, fractions: list[float], work: Path) -> list[str]:
+    """Time of validity vs arrival time as the fix noise falls: the scenario with its USBL
+    ``noise_fraction`` replaced (everything else, outliers included, as it is)."""
+    lines = []
+    base = yaml.safe_load((ROOT / "config" / "scenarios" / f"{name}.yaml").read_text())
+    for frac in fractions:
+        raw = dict(base)
+        raw["sensors"] = {**base["sensors"], "usbl": {**base["sensors"]["usbl"],
+                                                       "noise_fraction": frac}}
+        path = work / f"{name}-noise-{frac:g}.yaml"
+        path.write_text(yaml.safe_dump(raw))
+        scn = dataclasses.replace(sim.load_scenario(path), seed=seed)
+        cap = work / f"{name}-noise-{frac:g}-{seed}"
+        sim.run_scenario(scn, cap)
+        info = yaml.safe_load((cap / "sim-info.yaml").read_text())
+        truth = Truth(cap / "truth.csv")
+        msgs = decode(cap)
+        tcfg = tracker_config(info)
+        rms = {}
+        for tov in (True, False):
+            tr = FusionTracker(tcfg, fusion_config(info, time_of_validity=tov))
+            rms[tov] = stats(truth.errors_ne(run_tracker(tr, msgs)))["rms"]
+        lines.append(
+            f"{name:14} {seed:4d} | USBL noise {100 * frac:5.2f} % of slant range | filter "
+            f"{rms[True]:7.2f} m at t_valid, {rms[False]:7.2f} m at arrival | ToV gain "
+            f"{100 * (1 - rms[True] / rms[False]):5.1f} %"
+        )
+    return lines
+
+
 def fmt(s: dict[str, float] | None) -> str:
     if s is None:
         return "      -        -        -"
@@ -270,20 +397,44 @@ def main() -> int:
     ap.add_argument("--scenario", action="append", help="scenario name (repeatable)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--keep", help="keep the simulated captures in this directory")
+    ap.add_argument("--tov-sweep", default="0.005,0.002,0.0005",
+                    help="USBL noise fractions for the time-of-validity sweep on the deep "
+                    "dive (seed 1); empty to skip")
     args = ap.parse_args()
     names = args.scenario or SCENARIOS
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.keep) if args.keep else Path(tmp)
         results = [evaluate(n, seed, work) for n in names for seed in range(1, args.seeds + 1)]
+        fracs = [float(x) for x in args.tov_sweep.split(",") if x.strip()]
+        sweep = tov_sweep("deep-6000m", 1, fracs, work) if fracs and "deep-6000m" in names else []
     print("horizontal error vs truth (m): RMS, 95th percentile, max")
     print(
         f"{'scenario':14} {'seed':>4} | {'raw USBL (good)':>26} | {'dead reckoning':>26} | "
-        f"{'filter':>26} | {'filter @arrival':>26} | {'smoother':>26}"
+        f"{'DR + offset filter':>26} | {'filter':>26} | {'filter @arrival':>26} | "
+        f"{'smoother':>26}"
     )
     for r in results:
         print(
             f"{r['scenario']:14} {r['seed']:4d} | {fmt(r['raw'])} | {fmt(r['dr'])} | "
-            f"{fmt(r['filter'])} | {fmt(r['arrival'])} | {fmt(r['smoother'])}"
+            f"{fmt(r['offset'])} | {fmt(r['filter'])} | {fmt(r['arrival'])} | "
+            f"{fmt(r['smoother'])}"
+        )
+    print()
+    print("ratios to the raw RMS: whole dive, and after the first 10 minutes (steady state)")
+    for r in results:
+        raw = r["raw"]["rms"] if r["raw"] else math.nan
+        st = r["steady"]
+        sraw = st["raw"]["rms"] if st["raw"] else math.nan
+
+        def ratio(x: dict[str, float] | None, ref: float) -> str:
+            return f"{x['rms'] / ref:6.3f}" if x else "     -"
+
+        print(
+            f"{r['scenario']:14} {r['seed']:4d} | whole: filter {ratio(r['filter'], raw)}"
+            f"  smoother {ratio(r['smoother'], raw)}  DR+offset {ratio(r['offset'], raw)}"
+            f" (q {r['offset_q']:g} m²/s)  causal bound (running mean of white fixes)"
+            f" {r['bound'] / raw:6.3f} | after 10 min: filter {ratio(st['filter'], sraw)}"
+            f"  smoother {ratio(st['smoother'], sraw)}"
         )
     print()
     print("ratios (RMS), outliers and consistency")
@@ -300,6 +451,11 @@ def main() -> int:
             f" | NEES {n['mean']:5.2f} in [{n['ci'][0]:.2f}, {n['ci'][1]:.2f}] (n_eff {n['n_eff']:.0f})"
             f"  NIS {i['mean']:5.2f} in [{i['ci'][0]:.2f}, {i['ci'][1]:.2f}] (n {i['n']})"
         )
+    if sweep:
+        print()
+        print("time of validity vs arrival time as the USBL noise falls (deep dive, seed 1)")
+        for line in sweep:
+            print(line)
     print()
     print("estimated sensor errors, distance and time")
     for r in results:

@@ -208,18 +208,22 @@ def pty_accuracy(capture: Path, seconds: float, speed: float) -> None:
     print(f"    write lateness vs schedule: p50 {_pct(lat, 50) * 1e3:.3f} ms, "
           f"p99 {_pct(lat, 99) * 1e3:.3f} ms, max {max(lat) * 1e3:.3f} ms")
     # drift: does lateness accumulate? medians of the first and the last minute (wall)
-    # of writes, and the least-squares slope of lateness over the schedule
+    # of writes, and the least-squares slope through the per-minute medians (robust to
+    # the machine's stalls, which a fit through every write is not)
     win = min(60.0, sched.duration_wall_s / 4)
-    first = [x for x, o in zip(lat, offsets, strict=True) if o <= win]
-    last = [x for x, o in zip(lat, offsets, strict=True) if o >= offsets[-1] - win]
     n = len(lat)
-    mo = sum(offsets) / n
-    ml = sum(lat) / n
-    var = sum((o - mo) ** 2 for o in offsets)
-    slope = sum((o - mo) * (x - ml) for o, x in zip(offsets, lat, strict=True)) / var
-    print(f"    drift: median lateness {_pct(first, 50) * 1e3:.3f} ms in the first {win:.0f} s, "
-          f"{_pct(last, 50) * 1e3:.3f} ms in the last {win:.0f} s; slope "
-          f"{slope * 3600e3:+.3f} ms per hour of schedule")
+    bins: dict[int, list[float]] = {}
+    for x, o in zip(lat, offsets, strict=True):
+        bins.setdefault(int(o // win), []).append(x)
+    mids = [(k + 0.5) * win for k in sorted(bins)]
+    meds = [_pct(bins[k], 50) for k in sorted(bins)]
+    mo = sum(mids) / len(mids)
+    ml = sum(meds) / len(meds)
+    var = sum((o - mo) ** 2 for o in mids) or 1.0
+    slope = sum((o - mo) * (x - ml) for o, x in zip(mids, meds, strict=True)) / var
+    print(f"    drift: median lateness {meds[0] * 1e3:.3f} ms in the first {win:.0f} s, "
+          f"{meds[-1] * 1e3:.3f} ms in the last {win:.0f} s; slope of the per-{win:.0f}-s "
+          f"medians {slope * 3600e3:+.3f} ms per hour of schedule")
     if len(control) == n:
         c = list(control)
         print(f"    beside it, a bare sleep loop on the same schedule (no pty, no write): "

@@ -164,6 +164,11 @@ filter:
   coast_accel_mps2: 0.02         # no valid DVL: constant velocity, random walk in acceleration
   coast_vel_sigma0_mps: 0.5      # velocity uncertainty when coasting starts with no DVL yet
   coast_vz_mps: 0.05             # while coasting the vertical follows the depth rate
+  water_track: true              # bottom lock lost: coast on the DVL's water track + current
+  water_sigma_mps: 0.01          # water-track white noise per axis
+  current_rw_mps_per_sqrt_s: 0.002  # the current's random walk while coasting on water track
+  current_tau_s: 120.0           # running mean of bottom minus water track = the current
+  current_sigma0_mps: 0.5        # current uncertainty before any bottom track measured it
   dvl_absent_s: 1.0              # no DVL sample for this long: coast on the IMU's clock
   depth_rate_window_s: 2.0
   depth_reacquire_after: 20      # consecutive rejected depth samples -> reset on the gauge

@@ -18,6 +18,7 @@ The contract (same for every protocol):
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
@@ -166,6 +167,39 @@ class Decoder(ABC):
     @abstractmethod
     def _decode(self) -> list[Message]:
         """Frame and parse ``self.buf``; consume what was used; return messages."""
+
+
+def fast_new(cls: type) -> Callable[..., Any]:
+    """A constructor for a frozen, slotted dataclass that sets the slots through their
+    descriptors. The generated ``__init__`` of a frozen dataclass calls
+    ``object.__setattr__`` per field, about twice as slow, which matters for messages made
+    at 100 Hz or several per frame. Same signature, defaults and default factories as
+    ``cls(...)``; falls back to ``cls`` for what it cannot mirror (``__post_init__``, no
+    slots, fields outside ``__init__``)."""
+    if hasattr(cls, "__post_init__") or "__slots__" not in cls.__dict__:
+        return cls
+    missing = object()
+    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls, "_missing": missing}
+    params, body = [], []
+    for k, f in enumerate(dataclasses.fields(cls)):
+        if not f.init:
+            return cls
+        ns[f"_s{k}"] = cls.__dict__[f.name].__set__
+        if f.default_factory is not dataclasses.MISSING:
+            ns[f"_f{k}"] = f.default_factory
+            params.append(f"{f.name}=_missing")
+            body.append(f"    _s{k}(o, _f{k}() if {f.name} is _missing else {f.name})\n")
+            continue
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            ns[f"_d{k}"] = f.default
+            params.append(f"{f.name}=_d{k}")
+        body.append(f"    _s{k}(o, {f.name})\n")
+    src = f"def new({', '.join(params)}):\n    o = _new(_cls)\n{''.join(body)}    return o\n"
+    exec(src, ns)
+    new: Callable[..., Any] = ns["new"]
+    return new
 
 
 # --------------------------------------------------------------------------- ASCII lines

@@ -25,8 +25,17 @@ A valid ensemble is consumed whole, so ``7F 7F`` pairs inside payloads (40 of th
 RDI_withBT.000) never cause a desync.
 
 Messages per ensemble, in this order: :class:`DvlEnsemble` (leaders); a
-:class:`DvlVelocity` ``kind="bottom"`` when a bottom-track section (0x0600) is present;
-a :class:`DvlWaterProfile` when a velocity section (0x0100) is present.
+:class:`DvlVelocity` ``kind="water"`` from the bottom-track section's reference layer
+(the water-mass velocity, WorkHorse "BT Ref Layer Velocity", bytes 51-58, layer set by
+the BL command in bytes 45-50) when the layer is configured (far > near) and any of its
+beams is valid; a :class:`DvlVelocity` ``kind="bottom"`` when a bottom-track section
+(0x0600) is present; a :class:`DvlWaterProfile` when a velocity section (0x0100) is
+present. The water velocity comes first so that a consumer handling the bottom track
+already has the water track of the same ping. The one real capture with a bottom-track
+section (RDI_withBT.000) has the layer configured (BL80,160,240 dm) and every
+reference-layer velocity invalid, so it yields no water velocity; the sign convention
+(water relative to the instrument, like the bottom) is the manual's, not yet checked on a
+capture.
 
 Sign: PD0 bottom-track velocity is the velocity of the *bottom relative to the
 instrument* (formats.md 1.5, checked against GPS on winriver01.PD0), so the vehicle's
@@ -44,15 +53,14 @@ further ``cos(beam angle)`` factor (which would count the beam angle twice).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from datetime import UTC, date, datetime
 from functools import lru_cache
-from typing import Any, ClassVar
+from typing import ClassVar
 
-from drivers.base import Decoder
+from drivers.base import Decoder, fast_new
 from navd.messages import DvlEnsemble, DvlVelocity, DvlWaterProfile, Message, OptVec4, Vec3
 
 __all__ = [
@@ -124,38 +132,19 @@ _BT_MIN = 44
 _BT_MSB = struct.Struct("<4B")
 _BT_MSB_OFF = 77
 _BT_FULL = struct.Struct("<HHHBBBBH4x4H4h4B4B4BHHH4h4B4B4BH4BB4B4x")  # 85 bytes
+# reference layer (water mass): min/near/far (dm), 4 velocities, correlation, echo
+# intensity, percent good (bytes 45..70, offsets 44..69)
+_BT_REF = struct.Struct("<3H4h4B4B4B")
+_BT_REF_OFF = 44
+#: the reference layer navd's encoder writes with a water velocity (BL80,160,240 dm, the
+#: layer RDI_withBT.000 was recorded with)
+REF_LAYER_DM = (80, 160, 240)
 _U16 = struct.Struct("<H")
 
 
-def _fast_new(cls: type) -> Callable[..., Any]:
-    """A constructor for a frozen, slotted dataclass that sets the slots through their
-    descriptors. The generated ``__init__`` of a frozen dataclass calls
-    ``object.__setattr__`` per field, about twice as slow, which matters at 3 messages
-    per ensemble. Same signature and defaults as ``cls(...)``; falls back to ``cls`` for
-    anything it cannot mirror (default factories, ``__post_init__``, no slots)."""
-    if hasattr(cls, "__post_init__") or "__slots__" not in cls.__dict__:
-        return cls
-    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
-    params, body = [], []
-    for k, f in enumerate(dataclasses.fields(cls)):
-        if f.default_factory is not dataclasses.MISSING or not f.init:
-            return cls
-        ns[f"_s{k}"] = cls.__dict__[f.name].__set__
-        if f.default is dataclasses.MISSING:
-            params.append(f.name)
-        else:
-            ns[f"_d{k}"] = f.default
-            params.append(f"{f.name}=_d{k}")
-        body.append(f"    _s{k}(o, {f.name})\n")
-    src = f"def new({', '.join(params)}):\n    o = _new(_cls)\n{''.join(body)}    return o\n"
-    exec(src, ns)
-    new: Callable[..., Any] = ns["new"]
-    return new
-
-
-_new_ensemble = _fast_new(DvlEnsemble)
-_new_velocity = _fast_new(DvlVelocity)
-_new_profile = _fast_new(DvlWaterProfile)
+_new_ensemble = fast_new(DvlEnsemble)
+_new_velocity = fast_new(DvlVelocity)
+_new_profile = fast_new(DvlWaterProfile)
 
 
 @lru_cache(maxsize=64)
@@ -268,8 +257,10 @@ def bottom_track_from_wire(
     correlation: tuple[int, int, int, int] | None = None,
     eval_amplitude: tuple[int, int, int, int] | None = None,
     percent_good: tuple[int, int, int, int] | None = None,
+    kind: str = "bottom",
 ) -> DvlVelocity:
-    """Build the bottom-track :class:`DvlVelocity` from the wire integers.
+    """Build the bottom-track :class:`DvlVelocity` from the wire integers (``kind="water"``:
+    the reference layer's water-mass velocity, which has no range: pass zeros).
 
     ``vel_raw``: the 4 i16 slots (mm/s, -32768 invalid) in the EX frame
     ``FRAMES[frame_index]``; ``range_cm``: the 4 ranges (cm, LSB16 + MSB*65536; 0 = no
@@ -324,12 +315,12 @@ def bottom_track_from_wire(
         s1, s2, s3, err = reported
         if s1 is not None and s2 is not None and s3 is not None:
             vel = (0.0 - s1, 0.0 - s2, 0.0 - s3)
-    if altitude is None:
+    if altitude is None and kind == "bottom":
         vel = None
     msg: DvlVelocity = _new_velocity(
         t_rx,
         t_valid,
-        "bottom",
+        kind,
         FRAMES[frame_index],
         reported,
         vel,
@@ -644,6 +635,16 @@ class Pd0Decoder(Decoder):
                             rng[2] + (m3 << 16),
                             rng[3] + (m4 << 16),
                         )
+                if bt_len >= _BT_REF_OFF + _BT_REF.size:
+                    ref = _BT_REF.unpack_from(data, bt + _BT_REF_OFF)
+                    if ref[2] > ref[1] and any(v != _INVALID_VEL for v in ref[3:7]):
+                        out.append(
+                            bottom_track_from_wire(
+                                t_rx, t_valid, fl.frame_index, ref[3:7], (0, 0, 0, 0),
+                                fl.beam_angle, fl.convex, fl.three_beam, ens,
+                                ref[7:11], ref[11:15], ref[15:19], kind="water",
+                            )
+                        )
                 msg = bottom_track_from_wire(
                     t_rx,
                     t_valid,
@@ -768,7 +769,17 @@ def _variable_leader(ens: DvlEnsemble) -> bytes:
     )  # fmt: skip
 
 
-def _bottom_track(bt: DvlVelocity) -> bytes:
+def _bottom_track(bt: DvlVelocity, water: DvlVelocity | None = None) -> bytes:
+    if water is None:
+        ref: tuple[int, ...] = (0,) * 19
+    else:
+        ref = (
+            *REF_LAYER_DM,
+            *(_vel_i16(v) for v in water.reported_mps),
+            *(water.correlation or (0, 0, 0, 0)),
+            *(water.eval_amplitude or (0, 0, 0, 0)),
+            *(water.percent_good or (0, 0, 0, 0)),
+        )
     rng = bt.range_m or (None, None, None, None)
     rcm = [_q(r, 100) for r in rng]
     corr = bt.correlation or (0, 0, 0, 0)
@@ -782,7 +793,7 @@ def _bottom_track(bt: DvlVelocity) -> bytes:
         *(r & 0xFFFF for r in rcm),
         *(_vel_i16(v) for v in bt.reported_mps),
         *corr, *amp, *pg,
-        0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,  # reference layer
+        *ref,  # reference layer
         0,  # BT max depth
         0, 0, 0, 0, 0,  # RSSI x4, gain
         *(r >> 16 for r in rcm),
@@ -799,6 +810,7 @@ def encode_ensemble(
     bt: DvlVelocity | None = None,
     profile: DvlWaterProfile | None = None,
     *,
+    water: DvlVelocity | None = None,
     ex_flags: int = 0x07,
     extra_sections: Sequence[bytes] = (),
 ) -> bytes:
@@ -815,6 +827,9 @@ def encode_ensemble(
     - ``bt``: its ``reported_mps`` (wire slots, m/s, None -> -32768), ``range_m`` (None ->
       0), correlation / eval amplitude / percent good (None -> 0). ``vel_mps`` is not
       read: build ``bt`` with :func:`make_bottom_track` to get consistent values.
+    - ``water``: a water-track velocity (``kind="water"``, its ``reported_mps`` and
+      quality fields) written into the bottom-track section's reference layer
+      (:data:`REF_LAYER_DM`); without ``bt`` an invalid bottom track carries it.
     - ``profile``: the per-cell slots; its cell count sets the fixed leader's number of
       cells (``ensemble.num_cells`` must agree when given); cell size and bin-1 distance
       come from ``ensemble`` when set, else from ``profile``.
@@ -848,8 +863,13 @@ def encode_ensemble(
     ]
     if profile is not None:
         sections.append(_velocity(profile))
+    if water is not None and bt is None:
+        bt = make_bottom_track(
+            water.t_rx, water.t_valid, None, water.coordinate_frame, None,
+            ensemble_number=water.ensemble_number, eval_amplitude=(0, 0, 0, 0),
+        )
     if bt is not None:
-        sections.append(_bottom_track(bt))
+        sections.append(_bottom_track(bt, water))
     sections.extend(bytes(s) for s in extra_sections)
     return frame_sections(sections)
 
@@ -905,6 +925,9 @@ def encode(msg: Message) -> bytes:
     - :class:`DvlVelocity` (``kind="bottom"``): a default ensemble (20° convex head, frame
       ``msg.coordinate_frame``, RTC = ``msg.t_valid``, ensemble number from ``msg``)
       around its bottom track; decoding gives a DvlEnsemble then ``msg`` back.
+    - :class:`DvlVelocity` (``kind="water"``): the same around an invalid bottom track
+      whose reference layer carries it; decoding gives the DvlEnsemble, ``msg``, then the
+      invalid bottom track.
     - :class:`DvlWaterProfile`: a default ensemble with the profile (no bottom track).
 
     For full control use :func:`encode_ensemble`.
@@ -912,9 +935,11 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, DvlEnsemble):
         return encode_ensemble(msg)
     if isinstance(msg, DvlVelocity):
-        if msg.kind != "bottom":
-            raise ValueError("PD0 carries bottom-track velocity only (kind='bottom')")
         ens = _default_ensemble(msg.t_rx, msg.t_valid, msg.ensemble_number, msg.coordinate_frame)
+        if msg.kind == "water":
+            return encode_ensemble(ens, water=msg)
+        if msg.kind != "bottom":
+            raise ValueError(f"PD0 carries bottom or water velocity, not kind={msg.kind!r}")
         return encode_ensemble(ens, bt=msg)
     if isinstance(msg, DvlWaterProfile):
         ens = _default_ensemble(msg.t_rx, msg.t_valid, msg.ensemble_number, msg.coordinate_frame)
@@ -936,6 +961,7 @@ def make_bottom_track(
     correlation: tuple[int, int, int, int] | None = None,
     eval_amplitude: tuple[int, int, int, int] = (60, 60, 60, 60),
     percent_good: tuple[int, int, int, int] | None = None,
+    kind: str = "bottom",
 ) -> DvlVelocity:
     """The bottom-track message the decoder will produce for a vehicle moving at
     ``vel_mps`` (navd sign: the vehicle's motion, in ``frame`` axes: instrument X/Y/Z,
@@ -947,7 +973,9 @@ def make_bottom_track(
     the four beams first, with ``beam_angle_deg``/``convex`` as the ensemble's fixed leader
     must then say). Pass the result to :func:`encode_ensemble` / :func:`encode`.
     ``correlation``/``percent_good`` default to 200 / 100 per beam when the sample is valid,
-    0 otherwise.
+    0 otherwise. ``kind="water"``: the water-track (reference layer) message instead, the
+    vehicle's velocity through the water (``range_m`` is ignored: the layer has none);
+    pass it to ``encode_ensemble(..., water=)``.
     """
     if frame not in _FRAME_INDEX:
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
@@ -956,7 +984,9 @@ def make_bottom_track(
         rng4: OptVec4 = (range_m, range_m, range_m, range_m)
     else:
         rng4 = range_m
-    rcm = [_q(r, 100) for r in rng4]
+    rcm = [0, 0, 0, 0] if kind == "water" else [_q(r, 100) for r in rng4]
+    if kind not in ("bottom", "water"):
+        raise ValueError(f"kind must be bottom or water, got {kind!r}")
     if vel_mps is None:
         raw = [_INVALID_VEL] * 4
     else:
@@ -979,4 +1009,5 @@ def make_bottom_track(
         correlation or ((200,) * 4 if good else (0,) * 4),
         eval_amplitude,
         percent_good or ((100,) * 4 if good else (0,) * 4),
+        kind=kind,
     )

@@ -76,7 +76,7 @@ import struct
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, ClassVar
 
-from drivers.base import Decoder
+from drivers.base import Decoder, fast_new
 from navd.messages import ImuSample, Message
 
 PREAMBLE = 0xFA
@@ -475,6 +475,9 @@ STF_DRIFT = 1e-4  # the envelope may rise 100 ppm: MT crystal vs host clock
 STF_REANCHOR_S = 5.0  # a frame this much later than the envelope: the MT clock jumped
 
 
+_new_imu = fast_new(ImuSample)
+
+
 class XsensDecoder(Decoder):
     """Streaming Xbus decoder; one :class:`ImuSample` per checksum-valid MTData2 frame.
 
@@ -720,7 +723,7 @@ class XsensDecoder(Decoder):
                 t_valid = self._stf_time(stf[0], t_rx) - self.latency_s
             else:
                 self.stats.count("xbus.stf_fallback")
-        return ImuSample(
+        return _new_imu(
             t_rx=t_rx,
             t_valid=t_valid,
             packet_counter=pc[0] if pc is not None else None,

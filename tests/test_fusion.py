@@ -34,7 +34,11 @@ def stream(
     outlier_every: int = 0,
     lock_loss: tuple[float, float] | None = None,
     seed: int = 1,
+    current_ne_mps: tuple[float, float] | None = None,
 ) -> list[object]:
+    """Messages of a straight run; with ``current_ne_mps`` the DVL also reports its water
+    track (the velocity through water, = over ground minus the current), valid
+    throughout, just before each bottom-track sample of the same ping."""
     rng = np.random.default_rng(seed)
     msgs: list[tuple[float, int, object]] = []
     n = 0
@@ -59,6 +63,13 @@ def stream(
                     rate_body_radps=(0.0, 0.0, 0.0),
                 ),
             )
+        if k % 20 == 0 and current_ne_mps is not None:
+            hd = math.radians(heading_deg)
+            cn, ce = current_ne_mps
+            cx, cy = cn * math.cos(hd) + ce * math.sin(hd), -cn * math.sin(hd) + ce * math.cos(hd)
+            w = ((speed - cx) * dvl_scale + rng.normal(0, 0.01), -cy * dvl_scale
+                 + rng.normal(0, 0.01), 0.0)
+            add(t, DvlVelocity(t, t, "water", "instrument", (None,) * 4, w, "instrument"))
         if k % 20 == 0:  # DVL at 5 Hz, instrument frame = body (identity mounting)
             lost = lock_loss is not None and lock_loss[0] <= t - T0 < lock_loss[1]
             v = (
@@ -184,6 +195,32 @@ def test_bottom_lock_loss_coasts_without_a_step() -> None:
     coast = sols[i_loss:i_back]
     assert coast[-1].sigma_north_m > 2 * coast[0].sigma_north_m  # type: ignore[operator]
     assert sols[-1].sigma_north_m < coast[-1].sigma_north_m  # type: ignore[operator]
+
+
+def test_water_track_coasting_with_the_current() -> None:
+    """Bottom lock lost for 90 s with the water track still valid: the filter coasts on it
+    plus the current it measured as bottom minus water track, with a covariance that grows
+    far less than constant-velocity coasting's, and no step at loss or re-acquisition."""
+    msgs = stream(lock_loss=(601.0, 691.0), current_ne_mps=(0.3, -0.2))
+    ft, sols = run(msgs)
+    _, cv = run(msgs, water_track=False)
+    assert ft.fstats.water_track_steps >= 440  # 90 s at 5 Hz
+    assert ft._current is not None
+    assert ft._current == pytest.approx((0.3, -0.2), abs=0.01)
+    i_loss = next(i for i, s in enumerate(sols) if s.mode == "coasting")
+    i_back = next(i for i in range(i_loss, len(sols)) if sols[i].mode != "coasting")
+    for i in (i_loss, i_back):
+        a, b = sols[i - 1], sols[i]
+        n, e, _ = g.geodetic_to_ned(
+            math.radians(b.lat_deg), math.radians(b.lon_deg), 0,  # type: ignore[arg-type]
+            math.radians(a.lat_deg), math.radians(a.lon_deg), 0,  # type: ignore[arg-type]
+        )
+        assert abs(math.hypot(n, e) - 1.0 * (b.t_valid - a.t_valid)) < 0.1
+    end = sols[i_back - 1]
+    end_cv = next(s for s in cv if s.t_valid == end.t_valid)
+    assert end.sigma_north_m < 0.7 * end_cv.sigma_north_m  # type: ignore[operator]
+    assert horiz_error(end) < 2.0
+    assert ft.state is not None and ft.state.current_ned_mps is None  # back on the bottom
 
 
 def test_smoother_beats_filter() -> None:

@@ -644,7 +644,40 @@ def test_round_trip_each_message_type_via_encode() -> None:
     with pytest.raises(ValueError):
         encode(_ensemble(heading_deg=700.0))
     with pytest.raises(ValueError):
-        encode(dataclasses.replace(make_bottom_track(T0, T0, (1.0, 0, 0)), kind="water"))
+        encode(dataclasses.replace(make_bottom_track(T0, T0, (1.0, 0, 0)), kind="surface"))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.one_of(st.none(), st.tuples(_VEL, _VEL, _VEL)),
+    st.one_of(st.none(), st.tuples(_VEL, _VEL, _VEL)),
+    st.sampled_from(FRAMES),
+    st.one_of(st.none(), st.floats(0.5, 1000.0)),
+)
+def test_round_trip_water_track_in_the_reference_layer(
+    water: tuple[float, float, float] | None,
+    bottom: tuple[float, float, float] | None,
+    frame: str,
+    rng: float | None,
+) -> None:
+    """The reference layer's water-mass velocity comes out as a ``kind="water"`` message
+    before the bottom track of the same ensemble, whatever the bottom track says."""
+    wt = make_bottom_track(T0, T0 + 1, water, frame, kind="water", ensemble_number=9)
+    bt = make_bottom_track(T0, T0 + 1, bottom, frame, rng, ensemble_number=9)
+    e = dataclasses.replace(_ensemble(), coordinate_frame=frame, ensemble_number=9,
+                            t_valid=T0 + 1, rtc_unix=T0 + 1)
+    msgs, d = decode_all(encode_ensemble(e, bt, water=wt))
+    vels = of(msgs, DvlVelocity)
+    if water is None:  # every slot invalid: nothing to say
+        assert vels == [bt]
+    else:
+        assert vels == [wt, bt]
+        assert wt.range_m == (None, None, None, None) and wt.altitude_m is None
+        assert wt.vel_mps == pytest.approx(water, abs=0.0006 if frame != "beam" else 0.004)
+    assert d.stats.frames == 1
+    msgs, _ = decode_all(encode(wt))  # alone: an invalid bottom track carries it
+    assert [m.kind for m in of(msgs, DvlVelocity)] == (
+        ["water", "bottom"] if water is not None else ["bottom"])
 
 
 def test_registry_builds_the_decoder() -> None:

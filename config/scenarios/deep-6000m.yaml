@@ -26,6 +26,7 @@ ship: {mode: follow, lag_s: 120, offset_n_m: 40, offset_e_m: -60}
 sensors:
   ahrs: {heading_bias_deg: -0.4, heading_drift_deg_per_h: 0.3}
   dvl: {scale_factor: 0.997, lever_arm_m: [0.9, -0.1, 0.7], mount_rpy_deg: [0.0, 0.0, 45.0],
+        water_track: true, current_mps: [0.12, -0.08],
         max_altitude_m: 90.0, lock_loss: [[700.0, 790.0]]}
   depth: {noise_m: 0.1, bias_m: 0.3, lever_arm_m: [0.0, 0.0, -0.5]}
   gps: {}

@@ -6,8 +6,11 @@ error state, 7 components, is expressed in the local NED frame at the current po
 
     dx = [dN_m, dE_m, dD_m, ds, db_rad, dvN_mps, dvE_mps]       (truth - estimate)
 
-The two velocity errors matter only while coasting (no valid DVL sample): the filter then
-runs a constant-velocity model whose velocity the fixes correct. While the DVL is valid
+The two velocity errors matter only while coasting (no valid bottom-track sample). With a
+water-track velocity (the DVL's water-mass layer) the filter coasts on it plus an
+estimated current, ``v = s * Rz(-b) * u_water + c``, and the two errors are those of the
+current ``c``, a slow random walk the fixes correct. With neither, it runs a
+constant-velocity model whose velocity the fixes correct. While the bottom track is valid
 they are held uncorrelated at the DVL's own velocity variance, the error the held velocity
 would start coasting with.
 
@@ -55,6 +58,10 @@ class ProcessNoise:
     """While coasting (no valid DVL): random-walk acceleration of the true velocity."""
     coast_vz_mps: float = 0.05
     """While coasting: white noise of the vertical velocity (depth rate) used instead."""
+    water_vel_mps: float = 0.01
+    """White noise of the DVL water-track velocity, per axis (m/s)."""
+    current_rw_mps_per_sqrt_s: float = 0.002
+    """While coasting on the water track: random walk of the current (m/s/sqrt(s))."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,7 @@ class FilterState:
     vel_ned_mps: Vec3 | None = None  # corrected velocity at t (None before the first sample)
     vel_ecef_mps: Vec3 | None = None  # the same in ECEF (the trapezoid's start)
     coasting_since: float | None = None  # t of the last valid DVL sample when coasting
+    current_ned_mps: tuple[float, float] | None = None  # estimated current (water track)
     F: np.ndarray | None = None  # error-state transition from the previous step (smoother)
     rejected: tuple[tuple[float, float, float], ...] = ()  # recent rejected fixes (t, dN, dE)
     depth_rejects: int = 0  # consecutive rejected depth measurements
@@ -155,23 +163,33 @@ def propagate(
     u_ned: Vec3 | None,
     q: ProcessNoise,
     vz_mps: float | None = None,
+    u_water: Vec3 | None = None,
+    current0: tuple[float, float] | None = None,
+    current_sigma_mps: float = 0.5,
 ) -> FilterState:
     """Move ``state`` to time ``t`` with the mechanised velocity ``u_ned`` valid at ``t``.
 
     ``vz_mps`` (down, m/s), when given, is the vertical velocity to coast on (the depth
     gauge's rate): the held DVL velocity has no vertical part worth keeping.
 
-    ``u_ned`` None means no valid DVL velocity (bottom lock lost, or no DVL): the filter
-    coasts at constant velocity, its velocity error a random walk of ``q.coast_accel_mps2``
-    (the position variance grows ~ a² t³ / 3) that the absolute fixes correct.
+    ``u_ned`` None means no valid bottom-track velocity (bottom lock lost, or no DVL).
+    With ``u_water`` (the mechanised water-track velocity) the filter coasts on it plus
+    the current: the state's, or on entering this mode ``current0`` (the current last
+    measured as bottom minus water track) with ``current_sigma_mps``; the current then
+    walks by ``q.current_rw_mps_per_sqrt_s``. Without it, at constant velocity, its
+    velocity error a random walk of ``q.coast_accel_mps2`` (the position variance grows
+    ~ a² t³ / 3). Either way the absolute fixes correct it.
     """
     dt = t - state.t
     if dt <= 0.0:
         if u_ned is None:
             return state
         v = correct_velocity(u_ned, state.scale, state.heading_bias_rad)
-        return replace(state, vel_ned_mps=v, vel_ecef_mps=None, coasting_since=None)
+        return replace(
+            state, vel_ned_mps=v, vel_ecef_mps=None, coasting_since=None, current_ned_mps=None
+        )
     F = np.eye(N_STATE)
+    current: tuple[float, float] | None = None
     coasting_since: float | None = None
     P0 = state.P
     if u_ned is not None:
@@ -201,6 +219,50 @@ def propagate(
         P0[:, IDX_VN:] = 0.0
         P0[IDX_VN, IDX_VN] = P0[IDX_VE, IDX_VE] = q.vel_mps**2
         vel_ned: Vec3 = v
+        # that reset is part of the transition: the velocity errors after the step do not
+        # depend on those before it, which the smoother's gain must know
+        F_step = F.copy()
+        F_step[IDX_VN, IDX_VN] = F_step[IDX_VE, IDX_VE] = 0.0
+    elif u_water is not None:
+        coasting_since = state.coasting_since if state.coasting_since is not None else state.t
+        current = state.current_ned_mps
+        F_step = F
+        if current is None:  # entering: the velocity errors become the current's
+            current = current0 if current0 is not None else (0.0, 0.0)
+            P0 = P0.copy()
+            P0[IDX_VN:, :] = 0.0
+            P0[:, IDX_VN:] = 0.0
+            P0[IDX_VN, IDX_VN] = P0[IDX_VE, IDX_VE] = current_sigma_mps**2
+            F_step = F.copy()
+            F_step[IDX_VN, IDX_VN] = F_step[IDX_VE, IDX_VE] = 0.0
+        vw = correct_velocity(u_water, state.scale, state.heading_bias_rad)
+        s = state.scale if state.scale != 0.0 else 1.0
+        for M in (F, F_step) if F_step is not F else (F,):
+            M[0, IDX_S] = dt * vw[0] / s
+            M[1, IDX_S] = dt * vw[1] / s
+            M[0, IDX_B] = dt * vw[1]
+            M[1, IDX_B] = -dt * vw[0]
+            M[0, IDX_VN] = dt
+            M[1, IDX_VE] = dt
+        qc = q.current_rw_mps_per_sqrt_s**2
+        q_pos = (q.water_vel_mps * dt) ** 2 + (vw[0] ** 2 + vw[1] ** 2) * (q.heading_rad * dt) ** 2
+        Q = np.diag(
+            [
+                q_pos + qc * dt**3 / 3.0,
+                q_pos + qc * dt**3 / 3.0,
+                (q.coast_vz_mps * dt) ** 2 if vz_mps is not None else (q.water_vel_mps * dt) ** 2,
+                q.scale_per_sqrt_s**2 * dt,
+                q.bias_rad_per_sqrt_s**2 * dt,
+                qc * dt,
+                qc * dt,
+            ]
+        )
+        Q[0, IDX_VN] = Q[IDX_VN, 0] = Q[1, IDX_VE] = Q[IDX_VE, 1] = qc * dt * dt / 2.0
+        vel_ned = (
+            vw[0] + current[0],
+            vw[1] + current[1],
+            vz_mps if vz_mps is not None else vw[2],
+        )
     else:
         coasting_since = state.coasting_since if state.coasting_since is not None else state.t
         held = state.vel_ned_mps if state.vel_ned_mps is not None else (0.0, 0.0, 0.0)
@@ -221,6 +283,7 @@ def propagate(
         )
         Q[0, IDX_VN] = Q[IDX_VN, 0] = Q[1, IDX_VE] = Q[IDX_VE, 1] = qa * dt * dt / 2.0
         vel_ned = (held[0], held[1], vz_mps if vz_mps is not None else 0.0)
+        F_step = F
     P = F @ P0 @ F.T + Q
     p1, (lat, lon, h), v1e = _integrate(state, dt, vel_ned)
     return replace(
@@ -234,7 +297,8 @@ def propagate(
         vel_ned_mps=vel_ned,
         vel_ecef_mps=v1e,
         coasting_since=coasting_since,
-        F=F,
+        current_ned_mps=current,
+        F=F_step,
     )
 
 
@@ -245,9 +309,12 @@ def apply_correction(state: FilterState, dx: np.ndarray, P: np.ndarray) -> Filte
     vel = state.vel_ned_mps
     vel_e = state.vel_ecef_mps
     dvn, dve = float(dx[IDX_VN]), float(dx[IDX_VE])
+    current = state.current_ned_mps
     if vel is not None and state.coasting_since is not None and (dvn or dve):
         vel = (vel[0] + dvn, vel[1] + dve, vel[2])
         vel_e = geodesy.mat_vec(geodesy.ned_to_ecef_matrix_t(lat, lon), vel)
+        if current is not None:  # water track: the velocity error is the current's
+            current = (current[0] + dvn, current[1] + dve)
     return replace(
         state,
         p_ecef=p,
@@ -259,6 +326,7 @@ def apply_correction(state: FilterState, dx: np.ndarray, P: np.ndarray) -> Filte
         P=P,
         vel_ned_mps=vel,
         vel_ecef_mps=vel_e,
+        current_ned_mps=current,
     )
 
 

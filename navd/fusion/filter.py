@@ -18,9 +18,12 @@ What it does beyond the paper (its "future work"):
 - **Outliers**: a chi-square gate on each fix's normalised innovation squared (NIS). A run
   of rejected fixes that agree with each other (the estimate is wrong, not the fixes, e.g.
   after a long dropout) re-acquires: the position is reset to the latest fix.
-- **Bottom-lock loss**: an invalid DVL sample coasts on the last corrected velocity with a
-  covariance that grows as a random walk in acceleration; no position step at loss or
-  re-acquisition (the trapezoid starts from the held velocity).
+- **Bottom-lock loss**: an invalid bottom-track sample coasts on the DVL's water track
+  (its water-mass layer, when the DVL gives one) plus the current, estimated as bottom
+  minus water track while both were valid and then corrected by the fixes; without water
+  track, on the last corrected velocity with a covariance that grows as a random walk in
+  acceleration. No position step at loss or re-acquisition (the trapezoid starts from
+  the held velocity).
 - **Uncertainty out**: sigma north/east/down in every :class:`~navd.messages.Solution`.
 - **Smoother**: with ``FusionConfig.record_for_smoother`` the final steps are kept and
   :meth:`FusionTracker.smoothed` runs a Rauch-Tung-Striebel pass (replays only).
@@ -100,6 +103,17 @@ class FusionConfig:
     """Velocity uncertainty when coasting starts without any DVL sample yet."""
     coast_vz_mps: float = 0.05
     """While coasting, the vertical follows the depth gauge's rate, with this white noise."""
+    water_track: bool = True
+    """Coast on the DVL's water-track velocity plus an estimated current when the bottom
+    track is invalid and the DVL gives one (else at constant velocity)."""
+    water_sigma_mps: float = 0.01
+    """Water-track white noise per axis (m/s)."""
+    current_rw_mps_per_sqrt_s: float = 0.002
+    """Random walk of the current while coasting on the water track (m/s/sqrt(s))."""
+    current_tau_s: float = 120.0
+    """Time constant of the running mean of bottom minus water track (the current)."""
+    current_sigma0_mps: float = 0.5
+    """Current uncertainty when water-track coasting starts before any bottom track."""
     depth_rate_window_s: float = 2.0
     """Depth samples used for the depth rate that drives the vertical while coasting."""
     depth_reacquire_after: int = 20
@@ -156,6 +170,8 @@ class FusionConfig:
             bias_rad_per_sqrt_s=self.heading_bias_rw_deg_per_sqrt_s * _D2R,
             coast_accel_mps2=self.coast_accel_mps2,
             coast_vz_mps=self.coast_vz_mps,
+            water_vel_mps=self.water_sigma_mps,
+            current_rw_mps_per_sqrt_s=self.current_rw_mps_per_sqrt_s,
         )
 
 
@@ -167,6 +183,7 @@ _MAY_BE_ZERO = frozenset(
         "heading_bias_rw_deg_per_sqrt_s",
         "coast_accel_mps2",
         "heading_sigma_deg",
+        "current_rw_mps_per_sqrt_s",
     }
 )
 
@@ -196,6 +213,9 @@ class _Dvl:
     pitch_deg: float | None
     heading_deg: float | None
     vz_mps: float | None = None  # depth rate (down), to coast on when u_ned is None
+    u_water: Vec3 | None = None  # mechanised water track, to coast on when u_ned is None
+    current0: tuple[float, float] | None = None  # current (N, E) to start water coasting
+    current_sigma_mps: float = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,6 +238,7 @@ class FusionStats:
     depth_reacquisitions: int = 0
     dvl_invalid: int = 0
     dvl_absent_steps: int = 0
+    water_track_steps: int = 0
     implausible: dict[str, int] = field(default_factory=dict)
     targets: dict[int, int] = field(default_factory=dict)
 
@@ -242,6 +263,9 @@ class FusionTracker(_TrackerBase):
         )
         self._depth_hist: deque[tuple[float, float]] = deque()
         self._t_dvl = -math.inf  # t_valid of the newest DVL sample (absent-DVL coasting)
+        self._water: tuple[float, Vec3] | None = None  # newest valid water track (t, NED)
+        self._current: tuple[float, float] | None = None  # bottom - water track, running mean
+        self._t_current = -math.inf  # when the running mean was last fed
         self.targets: dict[int, FixRecord] = {}
         """Last fix of every other beacon (USBL-only targets, e.g. a TMS)."""
 
@@ -418,7 +442,52 @@ class FusionTracker(_TrackerBase):
             u = self._dvl_ned(m, v, att)
         return _Dvl(u, r, p, hd, None if u is not None else self.depth_rate(m.t_valid))
 
+    def _on_water_track(self, m: DvlVelocity) -> None:
+        att = self.attitude_at(m.t_valid)
+        if att is None:
+            return
+        d = self._mechanise(m, att)
+        if d.u_ned is not None:
+            self._water = (m.t_valid, d.u_ned)
+
+    def _with_water(self, t: float, d: _Dvl) -> _Dvl:
+        """``d`` (bottom track valid or not) with the water track of the same ping: the
+        current's running mean is fed when both are valid; coasting uses the water track
+        when only it is."""
+        w = self._water
+        if w is None or abs(t - w[0]) > 0.5:
+            return d
+        if d.u_ned is not None:
+            st = self._hist.state if self._hist is not None else None
+            sc, b = (st.scale, st.heading_bias_rad) if st is not None else (1.0, 0.0)
+            vb = ekf.correct_velocity(d.u_ned, sc, b)
+            vw = ekf.correct_velocity(w[1], sc, b)
+            c = (vb[0] - vw[0], vb[1] - vw[1])
+            if self._current is None or t - self._t_current > self.fusion.current_tau_s:
+                self._current = c
+            else:
+                a = min(1.0, max(0.0, t - self._t_current) / self.fusion.current_tau_s)
+                cur = self._current
+                self._current = (cur[0] + a * (c[0] - cur[0]), cur[1] + a * (c[1] - cur[1]))
+            self._t_current = t
+            return d
+        f = self.fusion
+        age = t - self._t_current
+        if self._current is not None and age <= 10.0 * f.current_tau_s:
+            # the running mean's own noise, plus the walk of the current since it was fed
+            sigma = math.sqrt(
+                f.water_sigma_mps**2 + f.current_rw_mps_per_sqrt_s**2 * (f.current_tau_s + age)
+            )
+            current0 = self._current
+        else:
+            sigma, current0 = f.current_sigma0_mps, None
+        self.fstats.water_track_steps += 1
+        return replace(d, u_water=w[1], current0=current0, current_sigma_mps=sigma)
+
     def _fusion_dvl(self, m: DvlVelocity) -> list[Solution]:
+        if m.kind == "water" and self.fusion.water_track and self.config.dvl_kind == "bottom":
+            self._on_water_track(m)
+            return []
         if m.kind != self.config.dvl_kind:
             self.stats.dvl_other_kind += 1
             return []
@@ -431,6 +500,8 @@ class FusionTracker(_TrackerBase):
             d = _Dvl(None, None, None, None, self.depth_rate(t))
         else:
             d = self._mechanise(m, att)
+            if self.fusion.water_track:
+                d = self._with_water(t, d)
         if d.u_ned is None:
             self.fstats.dvl_invalid += 1
             self.stats.dvl_invalid += 1
@@ -464,7 +535,9 @@ class FusionTracker(_TrackerBase):
     def _propagate(self, s: ekf.FilterState, t: float, d: _Dvl | None) -> ekf.FilterState:
         if d is None:
             return ekf.propagate(s, t, None, self._q)
-        return ekf.propagate(s, t, d.u_ned, self._q, d.vz_mps)
+        return ekf.propagate(
+            s, t, d.u_ned, self._q, d.vz_mps, d.u_water, d.current0, d.current_sigma_mps
+        )
 
     # ------------------------------------------------------------------ depth
 

@@ -481,7 +481,8 @@ def _enc_pd0(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
     from drivers import rdi_pd0
 
     def enc(msgs: tuple[Message, ...]) -> bytes:
-        return rdi_pd0.encode_ensemble(msgs[0], msgs[1])  # type: ignore[arg-type]
+        water = msgs[2] if len(msgs) > 2 else None
+        return rdi_pd0.encode_ensemble(msgs[0], msgs[1], water=water)  # type: ignore[arg-type]
 
     return enc
 

@@ -104,7 +104,14 @@ class DvlConfig:
     altitude is within ``[min_altitude_m, max_altitude_m]`` and outside every
     ``lock_loss`` interval ``[t0, t1]`` (s from the start). ``frame``: the PD0 coordinate
     frame (instrument, ship or earth; earth uses the DVL's own compass:
-    ``internal_heading_bias_deg``)."""
+    ``internal_heading_bias_deg``).
+
+    ``water_track``: also report the water-mass velocity (the PD0 bottom-track section's
+    reference layer): the vehicle's velocity through the water, i.e. over the ground minus
+    ``current_mps`` (north, east: the water's velocity over the ground; the truth track
+    is over the ground, so the current shows only here), with the same scale factor,
+    ``water_noise_mps`` per axis, valid wherever the layer clears the bottom (altitude
+    above ``water_min_altitude_m``, or no bottom in range), lock-loss intervals included."""
 
     enabled: bool = True
     port: str = "dvl"
@@ -128,6 +135,10 @@ class DvlConfig:
     temperature_c: float = 4.0
     sound_speed_mps: float = 1500.0
     salinity_ppt: float = 35.0
+    water_track: bool = False
+    current_mps: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    water_noise_mps: float = 0.01
+    water_min_altitude_m: float = 25.0
     decoder_options: dict[str, Any] = field(default_factory=dict)
     serial: SerialConfig = field(default_factory=SerialConfig)
 
@@ -404,14 +415,17 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
     r_bi = dvl_body_from_instrument(cfg.mount_rpy_deg)
     head_err = np.radians(cfg.internal_heading_bias_deg
                           + rng.normal(0.0, cfg.internal_attitude_noise_deg, n))
-    if cfg.frame == "instrument":
-        v_true = v_b @ r_bi  # R_bi^T v_b per row
-    elif cfg.frame == "ship":
-        v_true = np.stack((v_b[:, 1], v_b[:, 0], -v_b[:, 2]), axis=-1)
-    else:
-        v_n = np.einsum("kij,kj->ki", r_nb, v_b)
+
+    def in_frame(v_body: FloatArray) -> FloatArray:
+        if cfg.frame == "instrument":
+            return v_body @ r_bi  # R_bi^T v per row
+        if cfg.frame == "ship":
+            return np.stack((v_body[:, 1], v_body[:, 0], -v_body[:, 2]), axis=-1)
+        v_n = np.einsum("kij,kj->ki", r_nb, v_body)
         v_n = np.einsum("kij,kj->ki", _rot_z(head_err), v_n)
-        v_true = np.stack((v_n[:, 1], v_n[:, 0], -v_n[:, 2]), axis=-1)
+        return np.stack((v_n[:, 1], v_n[:, 0], -v_n[:, 2]), axis=-1)
+
+    v_true = in_frame(v_b)
     v_meas = cfg.scale_factor * v_true + rng.normal(0.0, cfg.noise_mps, (n, 3))
     err_vel = rng.normal(0.0, cfg.error_vel_noise_mps, n)
     d_lever = (r_nb @ lever)[:, 2]
@@ -426,6 +440,15 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
     t_unix = truth.t0_unix + t
     t_tx = t + cfg.latency_s
     lost = np.flatnonzero(~lock)
+    if cfg.water_track:  # drawn last, so that enabling it leaves the other noise as it was
+        cur = np.array([cfg.current_mps[0], cfg.current_mps[1], 0.0])
+        v_water_b = v_b - np.einsum("kji,j->ki", r_nb, cur)  # R_bn c per row
+        w_meas = cfg.scale_factor * in_frame(v_water_b) + rng.normal(
+            0.0, cfg.water_noise_mps, (n, 3))
+        w_ok = (altitude >= cfg.water_min_altitude_m) | (altitude > cfg.max_altitude_m)
+    else:
+        w_meas = np.zeros((n, 3))
+        w_ok = np.zeros(n, dtype=bool)
     info = {
         "scale_factor": cfg.scale_factor,
         "noise_mps": cfg.noise_mps,
@@ -439,12 +462,17 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
         "ensembles": n,
         "no_bottom_lock": len(lost),
         "lock_loss_intervals_s": _runs(t, ~lock),
+        "water_track": cfg.water_track,
+        "current_mps": list(cfg.current_mps),
+        "water_noise_mps": cfg.water_noise_mps,
+        "no_water_track": int((~w_ok).sum()) if cfg.water_track else n,
     }
-    cols = (t_unix, v_meas, err_vel, lock, ranges, heading_int, pitch_int, roll_int, depth_dvl)
+    cols = (t_unix, v_meas, err_vel, lock, ranges, heading_int, pitch_int, roll_int, depth_dvl,
+            w_meas, w_ok)
 
     def frames() -> Iterator[tuple[Message, ...]]:
         lat_s = cfg.latency_s
-        for k, (tu, v, e, ok, rg, hd, pt, rl, dd) in enumerate(_rows(*cols)):
+        for k, (tu, v, e, ok, rg, hd, pt, rl, dd, w, wok) in enumerate(_rows(*cols)):
             ens_no = k + 1
             rtc = tu + cfg.clock_offset_s
             ens = DvlEnsemble(
@@ -471,7 +499,19 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
                 altitude_m=alt, ensemble_number=ens_no, correlation=corr,
                 eval_amplitude=(60, 60, 60, 60), percent_good=pg,
             )
-            yield (ens, bt)
+            if not cfg.water_track:
+                yield (ens, bt)
+                continue
+            wt = DvlVelocity(
+                t_rx=tu + lat_s, t_valid=rtc, kind="water", coordinate_frame=cfg.frame,
+                reported_mps=(-w[0], -w[1], -w[2], 0.0) if wok else (None,) * 4,
+                vel_mps=(w[0], w[1], w[2]) if wok else None, vel_frame=cfg.frame,
+                error_vel_mps=0.0 if wok else None, range_m=(None,) * 4,
+                ensemble_number=ens_no, correlation=(150,) * 4 if wok else (0,) * 4,
+                eval_amplitude=(40,) * 4 if wok else (0,) * 4,
+                percent_good=(100,) * 4 if wok else (0,) * 4,
+            )
+            yield (ens, bt, wt)
 
     opts = {"latency_s": cfg.latency_s}
     opts.update(cfg.decoder_options)
