@@ -155,7 +155,10 @@ class _TrackerBase:
         self._q_b_imu: g.Quat = (q[0], -q[1], -q[2], -q[3])  # body -> imu
         self._imu_identity = c.imu.rotation_deg == _ZERO
         self._att_t: list[float] = []
-        self._att_q: list[g.Quat] = []
+        #: attitude per sample: the quaternion body -> NED, or, until an interpolation first
+        #: needs it, the sample's (roll, pitch, heading) in radians (:meth:`_quat`): a 100 Hz
+        #: IMU is read at 5 Hz, so most samples are never converted
+        self._att_q: list[tuple[float, ...]] = []
         self._att_w: list[Vec3] = []
         self._geoid_sep: float | None = None
         self._depth: tuple[float, float] | None = None  # (t_valid, depth of reference point)
@@ -197,6 +200,16 @@ class _TrackerBase:
             return self._on_usbl(msg)
         return []
 
+    def _quat(self, i: int) -> g.Quat:
+        """The attitude quaternion of sample ``i``, converted (once) from its Euler angles."""
+        q = self._att_q[i]
+        if len(q) == 3:
+            q = g.euler_to_quat(q[0], q[1], q[2])
+            if not self._imu_identity:
+                q = _quat_mul(q, self._q_b_imu)  # q_nb = q_n,imu ⊗ q_imu,b
+            self._att_q[i] = q
+        return q  # type: ignore[return-value]
+
     def attitude_at(self, t: float) -> _Attitude | None:
         """Body -> NED attitude and body rate at ``t`` from the IMU history, or None."""
         ts = self._att_t
@@ -213,22 +226,23 @@ class _TrackerBase:
             w = self._att_w[-1]
             wn = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
             if wn * dt < 1e-12:
-                return (g.quat_to_dcm(self._att_q[-1]), w)
+                return (g.quat_to_dcm(self._quat(n - 1)), w)
             k = math.sin(0.5 * wn * dt) / wn
-            q = _quat_mul(self._att_q[-1], (math.cos(0.5 * wn * dt), w[0] * k, w[1] * k, w[2] * k))
+            dq = (math.cos(0.5 * wn * dt), w[0] * k, w[1] * k, w[2] * k)
+            q = _quat_mul(self._quat(n - 1), dq)
             return (g.quat_to_dcm(q), w)
         if i == 0:
             if ts[0] - t > 1e-9:
                 return None
-            return (g.quat_to_dcm(self._att_q[0]), self._att_w[0])
+            return (g.quat_to_dcm(self._quat(0)), self._att_w[0])
         t0 = ts[i - 1]
         t1 = ts[i]
         if t1 - t0 > c.attitude_max_gap_s:
             if t - t0 <= c.attitude_hold_s:
-                return (g.quat_to_dcm(self._att_q[i - 1]), self._att_w[i - 1])
+                return (g.quat_to_dcm(self._quat(i - 1)), self._att_w[i - 1])
             return None
         u = (t - t0) / (t1 - t0)
-        q = g.quat_slerp(self._att_q[i - 1], self._att_q[i], u)
+        q = g.quat_slerp(self._quat(i - 1), self._quat(i), u)
         w0 = self._att_w[i - 1]
         w1 = self._att_w[i]
         k = 1.0 - u
@@ -241,8 +255,9 @@ class _TrackerBase:
 
     def _on_imu(self, m: ImuSample) -> None:
         self.stats.imu_samples += 1
+        q: tuple[float, ...]
         if m.roll_deg is not None and m.pitch_deg is not None and m.heading_deg is not None:
-            q = g.euler_to_quat(m.roll_deg * _D2R, m.pitch_deg * _D2R, m.heading_deg * _D2R)
+            q = (m.roll_deg * _D2R, m.pitch_deg * _D2R, m.heading_deg * _D2R)  # see _quat
         elif m.quat_nb is not None:
             w, x, y, z = m.quat_nb
             nq = math.sqrt(w * w + x * x + y * y + z * z)
@@ -250,14 +265,14 @@ class _TrackerBase:
                 self.stats.imu_no_attitude += 1
                 return
             q = (w / nq, x / nq, y / nq, z / nq)
+            if not self._imu_identity:
+                q = _quat_mul(q, self._q_b_imu)
         else:
             self.stats.imu_no_attitude += 1
             return
         rate = m.rate_body_radps
-        if not self._imu_identity:
-            q = _quat_mul(q, self._q_b_imu)  # q_nb = q_n,imu ⊗ q_imu,b
-            if rate is not None:
-                rate = g.mat_vec(self._r_imu_b, rate)
+        if not self._imu_identity and rate is not None:
+            rate = g.mat_vec(self._r_imu_b, rate)
         ts = self._att_t
         if ts and m.t_valid <= ts[-1]:
             self.stats.imu_out_of_order += 1
