@@ -20,7 +20,8 @@ against arrival-time fusion as the fix noise falls below the delay error (speed 
 Also printed: the same RMS after the first 10 minutes (the steady state, once the start's
 few fixes no longer dominate), and the causal bound for white fixes: the RMS over the
 dive of the running mean of the good fixes' errors (what an estimator that knew the
-motion exactly and averaged every fix so far would get), as a ratio to the raw RMS.
+motion exactly and averaged every fix so far would get), as a ratio to the raw RMS; and
+the non-causal one for the smoother, 1/sqrt(n) for n good fixes (the mean of all of them).
 
 Prints horizontal RMS / 95th percentile / max error, the filter/raw ratios, the outlier
 rejection figures and the consistency of the filter: mean NEES (horizontal, 2 dof) and
@@ -307,6 +308,7 @@ def evaluate(name: str, seed: int, work: Path) -> dict[str, Any]:
         "raw": stats(late_raw) if len(late_raw) else None,
     }
     res["bound"] = running_mean_bound(good) if len(good) else math.nan
+    res["n_good"] = len(good)
 
     # outliers: decisions on each fix (after the filter has finished)
     recs = [r for r in ft.fix_log if r.reason != "init"]
@@ -432,8 +434,9 @@ def main() -> int:
         print(
             f"{r['scenario']:14} {r['seed']:4d} | whole: filter {ratio(r['filter'], raw)}"
             f"  smoother {ratio(r['smoother'], raw)}  DR+offset {ratio(r['offset'], raw)}"
-            f" (q {r['offset_q']:g} m²/s)  causal bound (running mean of white fixes)"
-            f" {r['bound'] / raw:6.3f} | after 10 min: filter {ratio(st['filter'], sraw)}"
+            f" (q {r['offset_q']:g} m²/s)  bounds: causal {r['bound'] / raw:6.3f}"
+            f" non-causal {1 / math.sqrt(max(r['n_good'], 1)):6.3f}"
+            f" | after 10 min: filter {ratio(st['filter'], sraw)}"
             f"  smoother {ratio(st['smoother'], sraw)}"
         )
     print()

@@ -24,6 +24,7 @@ of ``--runs``, then the top functions of one full run under cProfile.
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import subprocess
 import sys
@@ -110,6 +111,21 @@ def profile_stages(capture: Path, config: str | None, runs: int) -> None:
         sols[:] = [s for m in msgs for s in p.track("", m)]
 
     t_track = best(track_all)
+    per_type: dict[str, float] = {}
+    n_type: dict[str, int] = {}
+    for _ in range(runs):  # the tracker's cost per message type (best of runs)
+        on_message = Pipeline(cfg).tracker.on_message
+        acc: dict[str, float] = {}
+        clock = time.perf_counter
+        for m in msgs:
+            t = clock()
+            on_message(m)
+            k = type(m).__name__
+            acc[k] = acc.get(k, 0.0) + clock() - t
+        for k, v in acc.items():
+            per_type[k] = min(per_type.get(k, math.inf), v)
+    for m in msgs:
+        n_type[type(m).__name__] = n_type.get(type(m).__name__, 0) + 1
 
     def outputs_all() -> None:
         p = Pipeline(cfg)
@@ -127,6 +143,9 @@ def profile_stages(capture: Path, config: str | None, runs: int) -> None:
              ("output formatting", t_out), ("replay_in_process, all of it", t_full)]
     for what, t in rows:
         print(f"    {what:<44} {t * 1e3:8.1f} ms  {t / duration * 1e6:7.1f} us per s of dive")
+    print("    the tracker per message type (us per message, best of runs): " + ", ".join(
+        f"{k} {per_type[k] / n_type[k] * 1e6:.1f}" for k in sorted(per_type, key=per_type.get,
+                                                               reverse=True)))
     prof = cProfile.Profile()
     prof.enable()
     replay_in_process(cfg, iter(chunks), dead_reckoning=False)
