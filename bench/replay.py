@@ -231,9 +231,11 @@ def pty_accuracy(capture: Path, seconds: float, speed: float) -> None:
     # the machine's stalls, which a fit through every write is not)
     win = min(60.0, sched.duration_wall_s / 4)
     n = len(lat)
-    bins: dict[int, list[float]] = {}
+    full = max(1, int(offsets[-1] // win))  # whole windows only: a last partial one holds
+    bins: dict[int, list[float]] = {}  # a handful of writes, and says nothing
     for x, o in zip(lat, offsets, strict=True):
-        bins.setdefault(int(o // win), []).append(x)
+        if int(o // win) < full:
+            bins.setdefault(int(o // win), []).append(x)
     mids = [(k + 0.5) * win for k in sorted(bins)]
     meds = [_pct(bins[k], 50) for k in sorted(bins)]
     mo = sum(mids) / len(mids)
@@ -245,9 +247,20 @@ def pty_accuracy(capture: Path, seconds: float, speed: float) -> None:
           f"medians {slope * 3600e3:+.3f} ms per hour of schedule")
     if len(control) == n:
         c = list(control)
+        cb: dict[int, list[float]] = {}
+        for x, o in zip(c, offsets, strict=True):
+            if int(o // win) < full:
+                cb.setdefault(int(o // win), []).append(x)
+        cmeds = [_pct(cb[k], 50) for k in sorted(cb)]
         print(f"    beside it, a bare sleep loop on the same schedule (no pty, no write): "
               f"p50 {_pct(c, 50) * 1e3:.3f} ms, p99 {_pct(c, 99) * 1e3:.3f} ms, "
-              f"max {max(c) * 1e3:.3f} ms: the machine's floor")
+              f"max {max(c) * 1e3:.3f} ms: the machine's floor; its median lateness "
+              f"{cmeds[0] * 1e3:.3f} ms in the first {win:.0f} s, {cmeds[-1] * 1e3:.3f} ms in "
+              f"the last")
+        worst = max(range(len(meds)), key=meds.__getitem__)
+        print(f"    the player's worst {win:.0f}-s median: {meds[worst] * 1e3:.3f} ms at "
+              f"{worst * win:.0f} s, the sleep loop's in the same window "
+              f"{cmeds[worst] * 1e3:.3f} ms")
     else:
         print(f"    (the control loop recorded {len(control)} of {n} wake-ups)")
 

@@ -109,6 +109,9 @@ def test_capture_counts_as_documented() -> None:
     bts = of(msgs, DvlVelocity)
     assert len(of(msgs, DvlEnsemble)) == len(bts) == len(of(msgs, DvlWaterProfile)) == 1721
     assert sum(1 for m in bts if m.vel_mps is not None) == 901
+    # its reference layer is configured (BL80,160,240 dm) but invalid in every ensemble:
+    # no water-track message
+    assert all(m.kind == "bottom" for m in bts)
     msgs, _ = decode_all(_read("RDI_test01.000"))
     assert len(of(msgs, DvlEnsemble)) == 22 and not of(msgs, DvlVelocity)
     msgs, d = decode_all(_read("RDI_7f79.000"))
