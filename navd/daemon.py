@@ -105,8 +105,8 @@ class Daemon:
         self.sources: list[SerialSource] = []
         self.stop_event = asyncio.Event()
         self.ready = False
-        # tracker progress, on loop.time()
-        self._tracker_waiting = True
+        # tracker progress, on loop.time(); waiting = the tracker task awaits an empty queue
+        self._tracker_waiting = False
         self._last_progress = 0.0
         self._watchdog_ok = True
         self._overflow_logged: set[str] = set()
@@ -116,11 +116,29 @@ class Daemon:
     # ------------------------------------------------------------------ data path
 
     def on_chunk(self, port: str, data: bytes, t_rx_ns: int) -> None:
-        """Called by a source for every chunk read: capture, decode, enqueue (never blocks)."""
+        """Called by a source for every chunk read: capture, decode, enqueue (never blocks).
+
+        When the tracker is idle (waiting on an empty queue) the messages are tracked right
+        here, saving the queue hop (one event-loop pass per message, its CPU and ~0.1 ms):
+        with nothing queued the arrival order is the same either way."""
         if self.recorder is not None:
             self.recorder.write(port, t_rx_ns, data)
-        for msg in self.pipeline.decode(port, data, t_rx_ns / 1e9):
+        msgs = self.pipeline.decode(port, data, t_rx_ns / 1e9)
+        if not msgs:
+            return
+        if self._tracker_waiting and self.queue.empty():
+            for msg in msgs:
+                self._track(port, msg)
+            self._last_progress = asyncio.get_running_loop().time()
+            return
+        for msg in msgs:
             self._put(port, msg)
+
+    def _track(self, port: str, msg: Message) -> None:
+        pipeline, outputs = self.pipeline, self.outputs
+        for sol in pipeline.track(port, msg):
+            for target, data in pipeline.outputs_for(sol):
+                outputs[target].send(data)
 
     def _put(self, port: str, item: Message | SourceEvent) -> None:
         try:
@@ -144,7 +162,7 @@ class Daemon:
 
     async def _tracker_loop(self) -> None:
         loop = asyncio.get_running_loop()
-        pipeline, outputs, queue = self.pipeline, self.outputs, self.queue
+        pipeline, queue = self.pipeline, self.queue
         on_event = getattr(pipeline.tracker, "on_source_event", None)
         while True:
             self._tracker_waiting = True
@@ -154,9 +172,7 @@ class Daemon:
                 if on_event is not None:
                     on_event(item)
             else:
-                for sol in pipeline.track(port, item):
-                    for target, data in pipeline.outputs_for(sol):
-                        outputs[target].send(data)
+                self._track(port, item)
             self._last_progress = loop.time()
 
     def tracker_progressing(self, now_loop: float, max_age_s: float) -> bool:
