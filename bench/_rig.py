@@ -62,9 +62,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from drivers import depth as depth_drv  # noqa: E402
-from drivers import nmea as nmea_drv  # noqa: E402
 from drivers import posidonia as posidonia_drv  # noqa: E402
-from navd.messages import Depth, GnssFix, UsblFix  # noqa: E402
+from navd.messages import Depth, UsblFix  # noqa: E402
 
 
 def _load_e2e_helpers() -> ModuleType:
@@ -127,20 +126,7 @@ def depth_frame(t: float, depth_m: float = e2e.DEPTH0) -> bytes:
 def ship_gga_frame(t: float, dt_s: float) -> bytes:
     """The ship's DGPS GGA at ``t``, above the vehicle ``dt_s`` into the run."""
     lat, lon = track(dt_s)
-    return nmea_drv.encode(
-        GnssFix(
-            t,
-            t,
-            lat_deg=ship_lat(lat),
-            lon_deg=lon,
-            quality=2,
-            num_sats=9,
-            hdop=0.9,
-            alt_msl_m=12.0,
-            geoid_sep_m=47.0,
-            talker="GP",
-        )
-    )
+    return e2e.gga_frame(t, ship_lat(lat), lon)  # type: ignore[no-any-return]
 
 
 def usbl_fix_frame(t_valid: float, k: int, dt_s: float) -> bytes:
@@ -168,20 +154,7 @@ GPSD_LAT0, GPSD_LAT_STEP, GPSD_K_MOD = 43.0, 1e-6, 100_000
 
 def gpsd_gga_frame(t: float, k: int) -> bytes:
     """A GGA whose latitude encodes ``k`` (so each TPV names the GGA it reflects)."""
-    return nmea_drv.encode(
-        GnssFix(
-            t,
-            t,
-            lat_deg=GPSD_LAT0 + (k % GPSD_K_MOD) * GPSD_LAT_STEP,
-            lon_deg=6.0,
-            quality=2,
-            num_sats=9,
-            hdop=0.9,
-            alt_msl_m=12.0,
-            geoid_sep_m=47.0,
-            talker="GP",
-        )
-    )
+    return e2e.gga_frame(t, GPSD_LAT0 + (k % GPSD_K_MOD) * GPSD_LAT_STEP, 6.0)  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------- config

@@ -86,13 +86,14 @@ def usbl_frame(t: float, k: int, t_start: float | None = None, speed_mps: float 
     )
 
 
-def gga_frame(t: float) -> bytes:
+def gga_frame(t: float, lat_deg: float | None = None, lon_deg: float | None = None) -> bytes:
+    """The ship's DGPS GGA at ``t`` (by default just north of the vehicle's start)."""
     return nmea_drv.encode(
         GnssFix(
             t,
             t,
-            lat_deg=LAT0 + 0.001,
-            lon_deg=LON0,
+            lat_deg=LAT0 + 0.001 if lat_deg is None else lat_deg,
+            lon_deg=LON0 if lon_deg is None else lon_deg,
             quality=2,
             num_sats=9,
             hdop=0.9,
