@@ -116,6 +116,7 @@ def start(
     env.pop("WATCHDOG_PID", None)
     env.pop("JOURNAL_STREAM", None)
     rig.log_path = rig.tmp / "daemon.log"
+    rig.clock_offset_ns = None
     with open(rig.log_path, "wb") as log:
         rig.proc = subprocess.Popen(
             [e2e.PYTHON, "-m", "navd", "run", "-c", str(rig.config)],
@@ -294,11 +295,13 @@ def silence(rig: Any, phases: list[tuple[str, float, frozenset[str]]]) -> dict[s
     time, the time base of ``t_valid``)."""
     start(rig)
     rig.wait_notify("READY=1", timeout_s=10)
+    rig.now()
+    assert rig.clock_offset_ns is not None, "the daemon did not log its clock offset"
     bounds: list[tuple[str, float, float, frozenset[str]]] = []
     for label, secs, skip in phases:
-        w0 = time.time()
+        w0 = rig.now()  # the daemon's time base, the one of t_valid
         rig.feed(secs, skip=skip)
-        bounds.append((label, w0, time.time(), skip))
+        bounds.append((label, w0, rig.now(), skip))
     rig.check_alive()
     code = rig.stop()
     rig.notify.poll()
@@ -308,8 +311,15 @@ def silence(rig: Any, phases: list[tuple[str, float, frozenset[str]]]) -> dict[s
         "status": [d for _t, d in docs(rig, "status")],
         "notify": [m for _t, m in rig.notify.got if m.startswith("STATUS=")],
         "events": log_events(rig.log_text()),
+        "wall_clock_stepped": wall_steps(rig),
         "exit": code,
     }
+
+
+def wall_steps(rig: Any) -> list[Any]:
+    """Skews the daemon logged as ``wall_clock_stepped`` (this VM's clock corrected under
+    it), to print beside a failed timing assertion."""
+    return [e.get("skew_s") for e in log_events(rig.log_text()) if e["event"] == "wall_clock_stepped"]
 
 
 def in_phase(

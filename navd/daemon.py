@@ -350,6 +350,7 @@ class Daemon:
             config=self.config.source,
             ports=list(self.pipeline.ports),
             outputs=list(self.pipeline.targets),
+            clock_offset_ns=self.clock.offset_ns,
         )
         self._start_recorder()
         try:

@@ -8,6 +8,7 @@ in-process pipeline and the daemon are tested on the same bytes.
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import signal
@@ -27,12 +28,15 @@ from drivers import posidonia as posidonia_drv
 from drivers import rdi_pd0, xsens
 from navd import geodesy
 from navd.messages import GnssFix, ImuSample, UsblFix
+from navd.sources import Clock
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = str(ROOT / ".venv" / "bin" / "python")
 if not Path(PYTHON).exists():
     PYTHON = sys.executable
 
+#: this process's UNIX - monotonic offset, for Rig.now() before a daemon has logged its own
+_OWN_OFFSET_NS = Clock.measure_offset_ns()
 BEACON = 3
 LAT0, LON0, DEPTH0 = 43.0, 6.0, 100.0
 
@@ -259,6 +263,23 @@ class Rig:
     proc: subprocess.Popen[bytes] | None = None
     log_path: Path | None = None
     k: dict[str, int] = field(default_factory=dict)
+    clock_offset_ns: int | None = None
+
+    def now(self) -> float:
+        """UNIX time on the running daemon's time base: monotonic + the offset it logged at
+        start (``starting`` event), which a wall-clock step does not move. Phase bounds and
+        frame times use it, so a step of this VM's wall clock during a test (seen in CI: the
+        guest clock is corrected by seconds at a time) cannot shift them against the
+        daemon's stamps. Before the daemon has logged it: this process's own offset."""
+        if self.clock_offset_ns is None:
+            for line in self.log_text().splitlines():
+                if '"clock_offset_ns"' in line and '"starting"' in line:
+                    with contextlib.suppress(ValueError, KeyError, TypeError):
+                        doc = json.loads(line[line.index("{"):])  # after "<6>"
+                        self.clock_offset_ns = int(doc["clock_offset_ns"])
+                        break
+        off = self.clock_offset_ns if self.clock_offset_ns is not None else _OWN_OFFSET_NS
+        return (time.monotonic_ns() + off) / 1e9
 
     def start(self, watchdog_usec: int = 1_000_000) -> None:
         env = {
@@ -270,6 +291,7 @@ class Rig:
         env.pop("WATCHDOG_PID", None)
         env.pop("JOURNAL_STREAM", None)
         self.log_path = self.tmp / "daemon.log"
+        self.clock_offset_ns = None
         with open(self.log_path, "wb") as log:
             self.proc = subprocess.Popen(
                 [PYTHON, "-m", "navd", "run", "-c", str(self.config)],
@@ -301,11 +323,11 @@ class Rig:
     def feed(
         self, duration_s: float, skip: frozenset[str] = frozenset(), on_tick: object = None
     ) -> None:
-        """Write the dive live for ``duration_s``: frames stamped with the wall clock
-        (PTSAG carries its own UTC), paced on the monotonic clock."""
+        """Write the dive live for ``duration_s``: frames stamped on the daemon's time base
+        (:meth:`now`; PTSAG carries its own UTC), paced on the monotonic clock."""
         rates = RATES_HZ
         start = time.monotonic()
-        t_wall0 = time.time()
+        t_wall0 = self.now()
         next_k = dict.fromkeys(rates, 0)
         while True:
             now = time.monotonic() - start
@@ -321,7 +343,7 @@ class Rig:
                         elif port == "dvl":
                             frame = dvl_frame(t, k)
                         elif port == "usbl":
-                            frame = usbl_frame(time.time(), k, t_wall0)
+                            frame = usbl_frame(self.now(), k, t_wall0)
                         else:
                             frame = gga_frame(t)
                         self.ports[port].write(frame)

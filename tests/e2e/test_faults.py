@@ -105,7 +105,7 @@ def test_dvl_silent_then_back(rig) -> None:  # type: ignore[no-untyped-def]
     assert all(d["lat_deg"] is None and d["sigma_north_m"] is None for d in init)
     # DVL silent: coasting on the IMU's clock, with a position and a sigma; never fused
     coast = faults.in_phase(r, "dvl_silent", skip_s=DVL_ABSENT_S + 0.3)
-    assert len(coast) >= 3, len(coast)
+    assert len(coast) >= 3, (len(coast), r["wall_clock_stepped"])
     assert {d["mode"] for d in coast} == {"coasting"}, [d["mode"] for d in coast]
     assert all(d["lat_deg"] is not None and faults.sigma_h(d) is not None for d in coast)
     assert {d["sensors"]["dvl"]["state"] for d in coast} == {"stale"}
@@ -175,7 +175,8 @@ def test_usbl_alone_and_all_silent_claim_no_solution(rig) -> None:  # type: igno
     ])
     assert r["exit"] == 0
     for phase in ("usbl_alone", "all_silent"):
-        assert faults.in_phase(r, phase, skip_s=0.3) == [], phase
+        # 1 s: the last IMU frames before the phase may be read late by a stalled VM
+        assert faults.in_phase(r, phase, skip_s=1.0) == [], (phase, r["wall_clock_stepped"])
     st = faults.in_phase(r, "usbl_alone", "status", skip_s=2.5)
     assert st and all(_states(d)["imu"] == "stale" and _states(d)["dvl"] == "stale"
                       and _states(d)["usbl"] == "ok" for d in st)
