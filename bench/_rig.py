@@ -169,9 +169,13 @@ def make_config(
     *,
     max_rate_hz: float = 1000.0,
     capture: bool = True,
+    poll: Sequence[str] = (),
+    poll_interval_s: float = 0.05,
 ) -> Path:
     """The e2e configuration (``write_config``) plus a depth port, outputs uncapped, the
-    shipped capture intervals (flush 0.1 s, fsync 1 s) and the 10 s stats line."""
+    shipped capture intervals (flush 0.1 s, fsync 1 s) and the 10 s stats line; the ports
+    in ``poll`` read on the daemon's shared tick (``poll: true``), the IMU then on its own
+    sample clock (``clock: sample_time_fine``), which a late read does not shift."""
     path = e2e.write_config(tmp, links, nmea_port, json_port, capture_dir)
     doc = yaml.safe_load(path.read_text())
     doc["ports"]["depth"] = {
@@ -186,6 +190,12 @@ def make_config(
     doc["outputs"]["status_interval_s"] = 0.5
     doc["capture"].update(enabled=capture, flush_interval_s=0.1, fsync_interval_s=1.0)
     doc["logging"]["stats_interval_s"] = 10.0
+    if poll:
+        doc["daemon"] = {"poll_interval_s": poll_interval_s}
+    for name in poll:
+        doc["ports"][name]["poll"] = True
+        if name == "imu":
+            doc["ports"]["imu"]["options"] = {"clock": "sample_time_fine"}
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
 
@@ -350,6 +360,8 @@ def run(
     warmup_s: float = 3.0,
     drain_s: float = 1.5,
     log: Any = None,
+    poll: Sequence[str] = (),
+    poll_interval_s: float = 0.05,
 ) -> RunResult:
     """Start the daemon on ptys, feed the dive at ``scale`` x :data:`NOMINAL_HZ` for
     ``warmup_s + seconds``, collect every datagram (and gpsd's TPVs with ``gpsd``)."""
@@ -366,7 +378,9 @@ def run(
             r.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
         notify = e2e.NotifySocket(tmp / "notify.sock")
         capture_dir = tmp / "captures"
-        config = make_config(tmp, links, nmea.port, js.port, capture_dir)
+        config = make_config(
+            tmp, links, nmea.port, js.port, capture_dir, poll=poll, poll_interval_s=poll_interval_s
+        )
         rig = e2e.Rig(tmp, ports, nmea, js, notify, config, capture_dir)
         gpsd_proc: subprocess.Popen[bytes] | None = None
         gpsd_pty = None

@@ -79,9 +79,17 @@ def accounting(res: _rig.RunResult) -> dict[str, Any]:
     }
 
 
-def measure(scale: float, seconds: float) -> dict[str, Any]:
-    res = _rig.run(seconds, scale, log=lambda m: print("  " + m, flush=True))
-    return analyse(res)
+def measure(
+    scale: float, seconds: float, poll: tuple[str, ...] = (), poll_interval_s: float = 0.05
+) -> dict[str, Any]:
+    res = _rig.run(
+        seconds,
+        scale,
+        log=lambda m: print("  " + m, flush=True),
+        poll=poll,
+        poll_interval_s=poll_interval_s,
+    )
+    return {**analyse(res), "poll": list(poll)}
 
 
 def analyse(res: _rig.RunResult) -> dict[str, Any]:
@@ -145,16 +153,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 10.0])
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--json", type=Path)
+    ap.add_argument(
+        "--poll",
+        default="",
+        help="comma-separated ports read on the daemon's shared tick (poll: true), e.g. "
+        "imu,depth,gps",
+    )
+    ap.add_argument("--poll-interval", type=float, default=0.05, help="daemon.poll_interval_s")
+    ap.add_argument(
+        "--ab",
+        action="store_true",
+        help="alternate runs without and with --poll, side by side in one run",
+    )
     a = ap.parse_args(argv)
+    poll = tuple(p for p in a.poll.split(",") if p)
+    variants: list[tuple[str, ...]] = [(), poll] if a.ab else [poll]
     m = _rig.machine()
     print(f"machine: {m['nproc']} x {m['cpu']}, Python {m['python']}, {m['date']}")
     results: dict[str, list[dict[str, Any]]] = {}
     for rep in range(a.repeat):
         for scale in a.scales:
-            print(f"run {rep + 1}/{a.repeat} at {scale:g}x", flush=True)
-            r = measure(scale, a.seconds)
-            report(r)
-            results.setdefault(f"{scale:g}x", []).append(r)
+            for pv in variants:
+                tag = f" polled {','.join(pv)} every {a.poll_interval:g} s" if pv else ""
+                print(f"run {rep + 1}/{a.repeat} at {scale:g}x{tag}", flush=True)
+                r = measure(scale, a.seconds, pv, a.poll_interval)
+                report(r)
+                results.setdefault(f"{scale:g}x{tag}", []).append(r)
     if a.repeat > 1:
         for key, runs in results.items():
             med = {

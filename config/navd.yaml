@@ -29,6 +29,10 @@ vehicle:
 #   mounting:   lever_arm_m [x fwd, y stbd, z down] from the vehicle reference point (m),
 #               rotation_deg [roll, pitch, yaw] sensor relative to body (deg, Z-Y-X)
 #   enabled:    false keeps the entry but does not open the port
+#   poll:       true: read on the daemon's shared tick (daemon.poll_interval_s) instead of
+#               on arrival, so fewer wake-ups (less CPU), but chunks stamped up to one tick
+#               late; for the IMU on its sample clock, depth, the ship's GGA; never the DVL
+#               or USBL (docs/daemon.md, Polled ports). Default false.
 ports:
   dvl:
     url: /dev/serial/by-id/usb-FTDI_FT232R_USB_UART_DVL-if00-port0
@@ -49,6 +53,7 @@ ports:
     driver: xsens_mtdata2
     options:
       clock: sample_time_fine   # the MT's own sample clock: no UART read jitter (needs SampleTimeFine output)
+    poll: true                  # 100 Hz: read on the tick; its sample clock keeps the time
     serial: {baud: 921600, parity: "N", stopbits: 1, bytesize: 8}
     latency_s: 0.002
     timeout_s: 0.5
@@ -195,3 +200,4 @@ logging:
 
 daemon:
   queue_size: 4096          # decoders -> tracker; overflow is counted, never blocks
+  poll_interval_s: 0.05     # the tick of the ports with poll: true

@@ -174,6 +174,9 @@ class PortConfig:
     timeout_s: float = _check(_positive, 2.0)
     mounting: Mounting = field(default_factory=Mounting)
     enabled: bool = True
+    #: read on the daemon's shared tick (``daemon.poll_interval_s``) instead of on arrival:
+    #: fewer wake-ups, stamps up to one interval late (docs/daemon.md, Polled ports)
+    poll: bool = False
     name: str = ""  # filled in from the mapping key
 
     def decoder_options(self) -> dict[str, Any]:
@@ -290,6 +293,8 @@ class LoggingConfig:
 class DaemonConfig:
     #: the one queue from every decoder to the tracker; overflow is counted, never blocks
     queue_size: int = _check(_between(16, 1_000_000), 4096)
+    #: the tick of the ports with ``poll: true`` (s)
+    poll_interval_s: float = _check(_between(0.005, 1.0), 0.05)
 
 
 @dataclass(frozen=True)

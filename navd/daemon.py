@@ -7,7 +7,8 @@ solution to the outputs. All tasks live in one :class:`asyncio.TaskGroup`: a por
 is handled inside its source (reopen with backoff), anything unexpected ends the group, is
 logged, and the process exits 1 so systemd restarts it (STYLE.md anti-pattern 2).
 
-Tasks: one :class:`~navd.sources.SerialSource` per port, the tracker, the capture flush
+Tasks: one :class:`~navd.sources.SerialSource` per port (and the :class:`~navd.sources.Poller`
+tick when a port has ``poll: true``), the tracker, the capture flush
 (every ``capture.flush_interval_s``) and fsync, the 1 Hz status (JSON status datagram,
 systemd STATUS, sensor state changes logged once), the 10 s per-sensor stats line, and the
 systemd watchdog (``WATCHDOG=1`` only while the tracker is making progress, timed on
@@ -36,7 +37,7 @@ from navd.errors import ConfigError
 from navd.messages import Message
 from navd.pipeline import Pipeline
 from navd.recorder import Recorder
-from navd.sources import Clock, SerialSource
+from navd.sources import Clock, Poller, SerialSource
 
 log = structlog.get_logger("navd.daemon")
 
@@ -103,6 +104,12 @@ class Daemon:
         self.outputs: dict[str, Any] = {}
         self.recorder: Recorder | None = None
         self.sources: list[SerialSource] = []
+        #: the shared tick of the ports with ``poll: true`` (None when no port is polled)
+        self.poller = (
+            Poller(config.daemon.poll_interval_s)
+            if any(p.poll for p in self.pipeline.ports.values())
+            else None
+        )
         self.stop_event = asyncio.Event()
         self.ready = False
         # tracker progress, on loop.time(); waiting = the tracker task awaits an empty queue
@@ -359,7 +366,7 @@ class Daemon:
                 self.outputs[name] = out
                 await out.start()
             self.sources = [
-                SerialSource(p, self.clock, self.on_chunk, self.on_state)
+                SerialSource(p, self.clock, self.on_chunk, self.on_state, poller=self.poller)
                 for p in self.pipeline.ports.values()
             ]
             try:
@@ -367,6 +374,8 @@ class Daemon:
                     for s in self.sources:
                         tg.create_task(s.run(), name=f"source:{s.name}")
                     tg.create_task(self._tracker_loop(), name="tracker")
+                    if self.poller is not None:
+                        tg.create_task(self.poller.run(), name="poller")
                     tg.create_task(self._status_loop(), name="status")
                     tg.create_task(self._stats_loop(), name="stats")
                     tg.create_task(self._ready_when_set_up(), name="ready")

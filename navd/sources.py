@@ -11,6 +11,11 @@ the event loop (docs/daemon.md explains the choice):
 - a URL handler without ``fileno()`` (``rfc2217://``, ``loop://``) is read in a worker
   thread (``ser.read`` with a short timeout), stamped in that thread when ``read`` returns.
 
+A port configured with ``poll: true`` is not read on arrival but on the daemon's shared
+:class:`Poller` tick (``daemon.poll_interval_s``), and drained just before any other port's
+chunk is stamped: one wake-up serves every polled port, at the cost of stamps up to one
+interval late (docs/daemon.md, Polled ports).
+
 Stamps come from :class:`Clock`: UTC derived from the monotonic clock with the UTC offset
 taken once at start, so a wall-clock step (chrony, GPS time at boot) does not bend them.
 
@@ -28,6 +33,7 @@ import asyncio
 import contextlib
 import errno
 import os
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -97,6 +103,55 @@ class Clock:
         return t_loop + self.offset_ns / 1e9
 
 
+class Poller:
+    """Reads the ports registered with it on one shared tick instead of on arrival.
+
+    A process that wakes up for every 100 Hz IMU frame pays the cost of a wake-up (a cold
+    cache on a small VM: ~100 us for a 10 us decode) a hundred times a second; polled, the
+    IMU, depth and GPS share ``1 / interval_s`` wake-ups. :meth:`drain` is called by every
+    non-polled port *before* it stamps its chunk, so the polled bytes that arrived first
+    are stamped, captured and tracked first (the capture's time-order merge still equals
+    the processing order) and the DVL step sees the newest attitude. Cost: a polled chunk
+    is stamped when read, up to ``interval_s`` after its bytes arrived; poll only ports
+    whose driver keeps its own time (Xsens ``clock: sample_time_fine``) or where that delay
+    does not matter.
+    """
+
+    def __init__(self, interval_s: float) -> None:
+        self.interval_s = interval_s
+        self._readers: dict[int, Callable[[], int]] = {}
+        # readiness first, as add_reader would see it: a tty in raw mode with VMIN = VTIME
+        # = 0 answers read() with 0 bytes when it has nothing, which is not end of file
+        self._poll = select.poll()
+        self.ticks = 0
+
+    def add(self, fd: int, read: Callable[[], int]) -> None:
+        self._readers[fd] = read
+        self._poll.register(fd, select.POLLIN)
+
+    def remove(self, fd: int) -> None:
+        if self._readers.pop(fd, None) is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self._poll.unregister(fd)
+
+    def drain(self) -> None:
+        """One read of every registered port that is readable (or hung up) now; what a
+        read leaves (more than ``READ_SIZE``) waits for the next tick."""
+        readers = self._readers
+        if not readers:
+            return
+        for fd, _events in self._poll.poll(0):
+            read = readers.get(fd)
+            if read is not None:
+                read()
+
+    async def run(self) -> None:
+        while True:
+            await asyncio.sleep(self.interval_s)
+            self.drain()
+            self.ticks += 1
+
+
 def open_port(port: PortConfig, timeout: float | None = 0) -> serial.SerialBase:
     """Open and configure ``port.url`` with pyserial (blocking: call it in a thread)."""
     ser = serial.serial_for_url(
@@ -140,8 +195,12 @@ class SerialSource:
         on_state: OnState | None = None,
         *,
         max_backoff_s: float = MAX_BACKOFF_S,
+        poller: Poller | None = None,
     ) -> None:
         self.port = port
+        #: the daemon's poller: this port registers with it (``port.poll``) or drains it
+        #: before each read
+        self.poller = poller
         self.name = port.name
         self.clock = clock
         self.on_chunk = on_chunk
@@ -199,39 +258,59 @@ class SerialSource:
             await asyncio.sleep(backoff)
 
     async def _read_fd(self, fd: int) -> str:
-        """Read with add_reader until the port is lost; returns the reason."""
+        """Read with add_reader (or on the poller's tick) until the port is lost; returns
+        the reason."""
         loop = asyncio.get_running_loop()
         lost: asyncio.Future[str] = loop.create_future()
         clock, on_chunk, name = self.clock, self.on_chunk, self.name
+        poller = self.poller
+        polled = poller is not None and self.port.poll
 
-        def readable() -> None:
+        def stop(reason: str | BaseException) -> None:
+            loop.remove_reader(fd)
+            if poller is not None:
+                poller.remove(fd)
+            if not lost.done():
+                if isinstance(reason, BaseException):
+                    lost.set_exception(reason)
+                else:
+                    lost.set_result(reason)
+
+        def readable() -> int:
             t = clock.now_ns()
             try:
                 data = os.read(fd, READ_SIZE)
             except (BlockingIOError, InterruptedError):
-                return
+                return 0
             except OSError as exc:
-                loop.remove_reader(fd)
-                if not lost.done():
-                    lost.set_result(f"read error: {_reason(exc)}")
-                return
+                stop(f"read error: {_reason(exc)}")
+                return 0
             if not data:
-                loop.remove_reader(fd)
-                if not lost.done():
-                    lost.set_result("end of file (device closed)")
-                return
+                stop("end of file (device closed)")
+                return 0
             try:
                 on_chunk(name, data, t)
             except Exception as exc:  # a downstream bug: fail loudly, not in the loop's log
-                loop.remove_reader(fd)
-                if not lost.done():
-                    lost.set_exception(exc)
+                stop(exc)
+                return 0
+            return len(data)
 
-        loop.add_reader(fd, readable)
+        def drain_then_read() -> None:
+            assert poller is not None
+            poller.drain()  # bytes that arrived first are stamped first
+            readable()
+
+        if polled:
+            assert poller is not None
+            poller.add(fd, readable)
+        else:
+            loop.add_reader(fd, readable if poller is None else drain_then_read)
         try:
             return await lost
         finally:
             loop.remove_reader(fd)
+            if poller is not None:
+                poller.remove(fd)
 
     async def _read_thread(self, ser: Any) -> str:
         """Fallback for URL handlers without a file descriptor: read in a worker thread."""

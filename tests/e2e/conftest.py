@@ -51,6 +51,7 @@ def imu_frame(t: float, k: int) -> bytes:
             t,
             t,
             packet_counter=k & 0xFFFF,
+            sample_time_fine=round(t * 10_000) % 2**32,  # the MT's 10 kHz sample clock
             roll_deg=0.0,
             pitch_deg=0.0,
             heading_deg=90.0,

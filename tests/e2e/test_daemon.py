@@ -191,3 +191,96 @@ async def test_socket_source_reads_and_reconnects() -> None:
     assert [s for s, _ in states] == ["open", "down", "open"]
     assert "end of file" in (states[1][1] or "")
     assert src.opens == 2 and src.losses == 1
+
+
+async def test_polled_port_read_on_the_tick_and_drained_first(rig) -> None:  # type: ignore[no-untyped-def]
+    """``poll: true`` (navd.sources.Poller): the port is read on the shared tick, never
+    mistakes "nothing yet" for end of file (a raw tty with VMIN = 0 reads 0 bytes), is
+    drained before another port's chunk is stamped (arrival order kept, stamps increasing),
+    and is still "lost" when its pty goes away and back when it returns."""
+    import asyncio
+
+    from navd.config import PortConfig
+    from navd.sources import Clock, Poller, SerialSource
+
+    poller = Poller(0.3)
+    got: list[tuple[str, bytes, int]] = []
+    states: list[tuple[str, str, str | None]] = []
+    imu, dvl = rig.ports["imu"], rig.ports["dvl"]
+    clock = Clock()
+    sources = [
+        SerialSource(
+            PortConfig(url=str(p.link), driver=d, name=n, poll=(n == "imu")),
+            clock,
+            lambda n, data, t: got.append((n, data, t)),
+            lambda n, st, why: states.append((n, st, why)),
+            poller=poller,
+        )
+        for n, p, d in (("imu", imu, "xsens_mtdata2"), ("dvl", dvl, "rdi_pd0"))
+    ]
+    tasks = [asyncio.create_task(s.run()) for s in sources] + [asyncio.create_task(poller.run())]
+
+    async def until(cond, timeout_s: float = 5.0) -> None:  # type: ignore[no-untyped-def]
+        async with asyncio.timeout(timeout_s):
+            while not cond():
+                await asyncio.sleep(0.005)
+
+    try:
+        await until(lambda: all(s.state == "open" for s in sources))
+        ticks0 = poller.ticks
+        await until(lambda: poller.ticks >= ticks0 + 3)  # idle ticks: no false end of file
+        assert [s.state for s in sources] == ["open", "open"] and got == []
+        imu.write(b"A1")
+        await asyncio.sleep(0.02)  # in the imu pty before the dvl bytes are written
+        dvl.write(b"B1")
+        await until(lambda: any(n == "dvl" for n, _d, _t in got))
+        assert [(n, d) for n, d, _t in got] == [("imu", b"A1"), ("dvl", b"B1")]
+        assert got[0][2] < got[1][2]
+        imu.write(b"A2")  # alone: the tick reads it, within one interval
+        t0 = time.monotonic()
+        await until(lambda: len(got) == 3)
+        # (slack for this VM's stalls of a few hundred ms)
+        assert got[2][:2] == ("imu", b"A2") and time.monotonic() - t0 < 0.3 + 1.0
+        imu.close()  # unplugged: hung up, seen at the next tick as add_reader would see it
+        await until(lambda: sources[0].state == "down")
+        why = sources[0].reason or ""
+        assert "end of file" in why or "read error" in why, why
+        imu.open()
+        await until(lambda: sources[0].state == "open")
+        imu.write(b"A3")
+        await until(lambda: len(got) == 4)
+        assert got[3][:2] == ("imu", b"A3")
+    finally:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    assert [(n, st) for n, st, _w in states if n == "imu"] == [
+        ("imu", "open"), ("imu", "down"), ("imu", "open")
+    ]
+
+
+def test_run_with_polled_ports_loses_nothing(rig) -> None:  # type: ignore[no-untyped-def]
+    """The daemon with the IMU (on its sample clock) and the GPS on the poll tick: every
+    byte captured, the solution fused, the IMU timed by SampleTimeFine."""
+    import yaml
+
+    doc = yaml.safe_load(rig.config.read_text())
+    doc["daemon"] = {"poll_interval_s": 0.1}
+    doc["ports"]["imu"].update(poll=True, options={"clock": "sample_time_fine"})
+    doc["ports"]["gps"]["poll"] = True
+    rig.config.write_text(yaml.safe_dump(doc))
+    rig.start()
+    rig.wait_notify("READY=1", timeout_s=10)
+    rig.feed(4.0)
+    time.sleep(0.5)
+    rig.json.poll()
+    assert rig.stop(signal.SIGTERM) == 0
+    got = recording_bytes(rig.capture_dir)
+    for name, port in rig.ports.items():
+        assert got[name] == bytes(port.sent), name
+    sols = json_docs(rig.json.got, "solution")
+    assert len(sols) >= 15 and sols[-1][1]["mode"] == "fused", rig.log_text()[-2000:]
+    stats = [e for e in log_events(rig.log_text()) if e["event"] == "stopped"]
+    assert stats and stats[0]["tracker"]["tracker"]["imu_out_of_order"] == 0, stats
+    events = [e for e in log_events(rig.log_text()) if e["event"] in ("port_lost", "daemon_failed")]
+    assert events == [], events
