@@ -170,7 +170,7 @@ def make_config(
     max_rate_hz: float = 1000.0,
     capture: bool = True,
     poll: Sequence[str] = (),
-    poll_interval_s: float = 0.05,
+    poll_interval_s: float = 0.1,
 ) -> Path:
     """The e2e configuration (``write_config``) plus a depth port, outputs uncapped, the
     shipped capture intervals (flush 0.1 s, fsync 1 s) and the 10 s stats line; the ports
@@ -361,10 +361,16 @@ def run(
     drain_s: float = 1.5,
     log: Any = None,
     poll: Sequence[str] = (),
-    poll_interval_s: float = 0.05,
+    poll_interval_s: float = 0.1,
+    stagger: bool = False,
 ) -> RunResult:
     """Start the daemon on ptys, feed the dive at ``scale`` x :data:`NOMINAL_HZ` for
-    ``warmup_s + seconds``, collect every datagram (and gpsd's TPVs with ``gpsd``)."""
+    ``warmup_s + seconds``, collect every datagram (and gpsd's TPVs with ``gpsd``).
+
+    Every sensor's first frame is at t = 0, so each DVL ensemble is written right after an
+    IMU frame (and every other one after a depth line): the worst case, where the ensemble
+    waits for the daemon's work on them. ``stagger`` offsets depth, DVL and GPS by 1/4,
+    1/2 and 3/4 of an IMU period, as free-running sensors mostly are."""
     rates = {k: v * scale for k, v in NOMINAL_HZ.items()}
     dvl_per_fix = round(rates["dvl"] / rates["usbl"])
     say = log or (lambda *_a: None)
@@ -441,6 +447,10 @@ def run(
             periods["gpsd"] = periods["dvl"]
             phase = {n: 0.0 for n in periods}
             phase["gpsd"] = 0.5 * periods["dvl"]
+            if stagger:  # free-running sensors: no write shares an instant with an IMU frame
+                imu_p = periods["imu"]
+                phase.update(depth=0.25 * imu_p, dvl=0.5 * imu_p, gps=0.75 * imu_p)
+                phase["gpsd"] += 0.5 * imu_p
             total_s = warmup_s + seconds
             load0 = loadavg()
             mono = time.monotonic_ns

@@ -213,8 +213,8 @@ def unplug(
     """Close ``port``'s pty and recreate it at the same symlink, ``n`` times in a row.
 
     Resume time: from the recreation of the pty to the arrival (at the test's UDP socket)
-    of the first ``fused`` solution computed from a DVL sample read after it (t_valid >=
-    the wall time of the recreation). fds: ``/proc/<pid>/fd`` entries, tasks: the status
+    of the first ``fused`` solution whose newest ``port`` message was read after it
+    (``t_valid - sensors[port].age_s`` >= the recreation, on the daemon's time base). fds: ``/proc/<pid>/fd`` entries, tasks: the status
     datagram's ``counters.tasks``, threads: ``/proc/<pid>/task``; before the first unplug
     and after the last (all ports open both times). ``remove_link``: the symlink vanishes
     while unplugged (as /dev/serial/by-id/... does), instead of dangling."""
@@ -240,13 +240,16 @@ def unplug(
             st.update(phase="down", t=m)
         elif st["phase"] == "down" and m - st["t"] >= down_s:
             p.reopen()
-            st.update(phase="wait", t=time.monotonic(), wall=time.time(), idx=len(rig.json.got))
+            # on the daemon's time base (rig.now), the one of t_valid
+            st.update(phase="wait", t=time.monotonic(), wall=rig.now(), idx=len(rig.json.got))
         elif st["phase"] == "wait":
             for t, d in docs_since(rig, st["idx"]):
+                age = (d.get("sensors", {}).get(port) or {}).get("age_s")
                 if (
                     d["type"] == "solution"
                     and d["mode"] == "fused"
-                    and d["t_valid_unix"] >= st["wall"]
+                    and age is not None
+                    and d["t_valid_unix"] - age >= st["wall"]  # the port's newest message
                 ):
                     resumes.append(t - st["t"])
                     st.update(phase="up", t=m, i=st["i"] + 1)

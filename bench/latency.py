@@ -46,9 +46,13 @@ import _rig
 GOAL_P99_MS = {1.0: 1.0, 10.0: 5.0}
 
 
-def measure(scale: float, seconds: float, gpsd: bool = True) -> dict[str, Any]:
+def measure(
+    scale: float, seconds: float, gpsd: bool = True, stagger: bool = False
+) -> dict[str, Any]:
     """One run at ``scale`` x nominal: every latency figure of the module docstring."""
-    res = _rig.run(seconds, scale, gpsd=gpsd, log=lambda m: print("  " + m, flush=True))
+    res = _rig.run(
+        seconds, scale, gpsd=gpsd, log=lambda m: print("  " + m, flush=True), stagger=stagger
+    )
     return analyse(res)
 
 
@@ -149,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds-10x", type=float, default=40.0)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--no-gpsd", action="store_true")
+    ap.add_argument(
+        "--stagger",
+        action="store_true",
+        help="depth, DVL, GPS written between IMU frames (default: at the same instants)",
+    )
     ap.add_argument("--json", type=Path, help="also write every figure to this file")
     a = ap.parse_args(argv)
     m = _rig.machine()
@@ -160,8 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     for rep in range(a.repeat):
         for scale in a.scales:
             seconds = a.seconds_1x if scale < 5 else a.seconds_10x
-            print(f"run {rep + 1}/{a.repeat} at {scale:g}x", flush=True)
-            r = measure(scale, seconds, gpsd)
+            tag = " staggered" if a.stagger else ""
+            print(f"run {rep + 1}/{a.repeat} at {scale:g}x{tag}", flush=True)
+            r = measure(scale, seconds, gpsd, a.stagger)
             report(r)
             results.setdefault(f"{scale:g}x", []).append(r)
     if a.repeat > 1:

@@ -80,7 +80,7 @@ def accounting(res: _rig.RunResult) -> dict[str, Any]:
 
 
 def measure(
-    scale: float, seconds: float, poll: tuple[str, ...] = (), poll_interval_s: float = 0.05
+    scale: float, seconds: float, poll: tuple[str, ...] = (), poll_interval_s: float = 0.1
 ) -> dict[str, Any]:
     res = _rig.run(
         seconds,
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated ports read on the daemon's shared tick (poll: true), e.g. "
         "imu,depth,gps",
     )
-    ap.add_argument("--poll-interval", type=float, default=0.05, help="daemon.poll_interval_s")
+    ap.add_argument("--poll-interval", type=float, default=0.1, help="daemon.poll_interval_s")
     ap.add_argument(
         "--ab",
         action="store_true",

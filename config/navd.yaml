@@ -77,6 +77,7 @@ ports:
   gps:                      # the ship's DGPS, e.g. via the tether's device server
     url: socket://192.168.1.20:4001
     driver: nmea
+    poll: true              # GGA/RMC carry their UTC time: a late read does not shift t_valid
     serial: {baud: 4800}
     latency_s: 0.1
     timeout_s: 5.0
@@ -200,4 +201,4 @@ logging:
 
 daemon:
   queue_size: 4096          # decoders -> tracker; overflow is counted, never blocks
-  poll_interval_s: 0.05     # the tick of the ports with poll: true
+  poll_interval_s: 0.1      # the tick of the ports with poll: true

@@ -294,7 +294,7 @@ class DaemonConfig:
     #: the one queue from every decoder to the tracker; overflow is counted, never blocks
     queue_size: int = _check(_between(16, 1_000_000), 4096)
     #: the tick of the ports with ``poll: true`` (s)
-    poll_interval_s: float = _check(_between(0.005, 1.0), 0.05)
+    poll_interval_s: float = _check(_between(0.005, 1.0), 0.1)
 
 
 @dataclass(frozen=True)

@@ -380,7 +380,12 @@ class Daemon:
                     tg.create_task(self._stats_loop(), name="stats")
                     tg.create_task(self._ready_when_set_up(), name="ready")
                     if self.recorder is not None:
-                        tg.create_task(self._flush_loop(), name="capture-flush")
+                        poller = self.poller
+                        if poller and poller.interval_s <= self.config.capture.flush_interval_s:
+                            # flushed on the poll tick (as often or more): one wake-up for both
+                            poller.after_tick.append(self.recorder.flush)
+                        else:
+                            tg.create_task(self._flush_loop(), name="capture-flush")
                         if self.config.capture.fsync_interval_s > 0:
                             tg.create_task(self._fsync_loop(), name="capture-fsync")
                     wd = getattr(self.notifier, "watchdog_interval_s", None)

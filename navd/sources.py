@@ -124,6 +124,8 @@ class Poller:
         # = 0 answers read() with 0 bytes when it has nothing, which is not end of file
         self._poll = select.poll()
         self.ticks = 0
+        #: called after each tick's drain (the daemon's capture flush, to share the wake-up)
+        self.after_tick: list[Callable[[], object]] = []
 
     def add(self, fd: int, read: Callable[[], int]) -> None:
         self._readers[fd] = read
@@ -149,6 +151,8 @@ class Poller:
         while True:
             await asyncio.sleep(self.interval_s)
             self.drain()
+            for fn in self.after_tick:
+                fn()
             self.ticks += 1
 
 

@@ -261,11 +261,14 @@ async def test_polled_port_read_on_the_tick_and_drained_first(rig) -> None:  # t
 
 def test_run_with_polled_ports_loses_nothing(rig) -> None:  # type: ignore[no-untyped-def]
     """The daemon with the IMU (on its sample clock) and the GPS on the poll tick: every
-    byte captured, the solution fused, the IMU timed by SampleTimeFine."""
+    byte captured, the solution fused, the IMU timed by SampleTimeFine. The tick (0.05 s,
+    = capture.flush_interval_s) also flushes the capture: what was read is in the files
+    while the daemon still runs."""
     import yaml
 
     doc = yaml.safe_load(rig.config.read_text())
-    doc["daemon"] = {"poll_interval_s": 0.1}
+    assert doc["capture"]["flush_interval_s"] == 0.05
+    doc["daemon"] = {"poll_interval_s": 0.05}
     doc["ports"]["imu"].update(poll=True, options={"clock": "sample_time_fine"})
     doc["ports"]["gps"]["poll"] = True
     rig.config.write_text(yaml.safe_dump(doc))
@@ -274,10 +277,11 @@ def test_run_with_polled_ports_loses_nothing(rig) -> None:  # type: ignore[no-un
     rig.feed(4.0)
     time.sleep(0.5)
     rig.json.poll()
+    running = recording_bytes(rig.capture_dir)  # flushed by the tick, before any stop
     assert rig.stop(signal.SIGTERM) == 0
     got = recording_bytes(rig.capture_dir)
     for name, port in rig.ports.items():
-        assert got[name] == bytes(port.sent), name
+        assert got[name] == bytes(port.sent) == running[name], name
     sols = json_docs(rig.json.got, "solution")
     assert len(sols) >= 15 and sols[-1][1]["mode"] == "fused", rig.log_text()[-2000:]
     stats = [e for e in log_events(rig.log_text()) if e["event"] == "stopped"]

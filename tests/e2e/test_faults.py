@@ -75,6 +75,23 @@ def test_unplug_replug_resumes_without_leaks(rig) -> None:  # type: ignore[no-un
     assert r["failed"] == [] and r["exit"] == 0
 
 
+def test_unplug_polled_port_resumes_without_leaks(rig) -> None:  # type: ignore[no-untyped-def]
+    """The IMU read on the poll tick (``poll: true``, navd.sources.Poller): unplugged and
+    replugged 5 times, it is lost and found each time (a hang-up seen by ``poll``), with no
+    fd, task or poll-registration leak (the resumed fused solutions need its data)."""
+    import yaml
+
+    doc = yaml.safe_load(rig.config.read_text())
+    doc["daemon"] = {"poll_interval_s": 0.05}
+    doc["ports"]["imu"].update(poll=True, options={"clock": "sample_time_fine"})
+    rig.config.write_text(yaml.safe_dump(doc))
+    r = faults.unplug(rig, 5, port="imu")
+    assert r["not_resumed"] == 0 and r["resumed"] == 5 and r["resume_max_s"] < 2.0, r
+    assert r["fds"][0] == r["fds"][1] and r["tasks"][0] == r["tasks"][1], r
+    assert (r["opens"], r["losses"], r["port_lost_logged"]) == (6, 5, 5), r
+    assert r["failed"] == [] and r["exit"] == 0
+
+
 def test_unplug_with_vanishing_link_resumes(rig) -> None:  # type: ignore[no-untyped-def]
     """The by-id symlink disappears while unplugged: opens fail (ENOENT), the backoff grows
     to its 1 s cap, and the port still comes back within 2 s of the replug."""

@@ -31,13 +31,15 @@ def _finite_positive(s: dict[str, float]) -> None:
     assert s["p50"] <= s["p99"] <= s["p99.9"] <= s["max"]
 
 
-def test_latency_and_load_core_path() -> None:
+@pytest.mark.parametrize("poll", [(), ("imu", "depth", "gps")], ids=["on-arrival", "polled"])
+def test_latency_and_load_core_path(poll: tuple[str, ...]) -> None:
     """One short daemon run at 10x (with gpsd when installed): latency.analyse and
-    load.analyse on it."""
+    load.analyse on it; again with the IMU, depth and GPS on the poll tick (bench/load.py
+    --poll), where nothing may be lost either."""
     gpsd = _rig.gpsd_exe() is not None
     if not gpsd and os.environ.get("NAVD_REQUIRE_GPSD") == "1":
         pytest.fail("gpsd not found but NAVD_REQUIRE_GPSD=1")
-    res = _rig.run(2.0, 10.0, gpsd=gpsd, warmup_s=1.0, drain_s=1.2)
+    res = _rig.run(2.0, 10.0, gpsd=gpsd, warmup_s=1.0, drain_s=1.2, poll=poll)
     assert res.exit_code == 0, res.daemon_log[-3000:]
 
     lat = latency.analyse(res)
