@@ -119,7 +119,7 @@ class Poller:
 
     def __init__(self, interval_s: float) -> None:
         self.interval_s = interval_s
-        self._readers: dict[int, Callable[[], int]] = {}
+        self._readers: dict[int, Callable[[], None]] = {}
         # readiness first, as add_reader would see it: a tty in raw mode with VMIN = VTIME
         # = 0 answers read() with 0 bytes when it has nothing, which is not end of file
         self._poll = select.poll()
@@ -127,7 +127,7 @@ class Poller:
         #: called after each tick's drain (the daemon's capture flush, to share the wake-up)
         self.after_tick: list[Callable[[], object]] = []
 
-    def add(self, fd: int, read: Callable[[], int]) -> None:
+    def add(self, fd: int, read: Callable[[], None]) -> None:
         self._readers[fd] = read
         self._poll.register(fd, select.POLLIN)
 
@@ -280,24 +280,22 @@ class SerialSource:
                 else:
                     lost.set_result(reason)
 
-        def readable() -> int:
+        def readable() -> None:
             t = clock.now_ns()
             try:
                 data = os.read(fd, READ_SIZE)
             except (BlockingIOError, InterruptedError):
-                return 0
+                return
             except OSError as exc:
                 stop(f"read error: {_reason(exc)}")
-                return 0
+                return
             if not data:
                 stop("end of file (device closed)")
-                return 0
+                return
             try:
                 on_chunk(name, data, t)
             except Exception as exc:  # a downstream bug: fail loudly, not in the loop's log
                 stop(exc)
-                return 0
-            return len(data)
 
         def drain_then_read() -> None:
             assert poller is not None
