@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from navd.simulate.scenario import (
     load_scenario,
     make_truth,
     parse_scenario,
+    perfect,
     run_scenario,
     sensor_rng,
 )
@@ -554,3 +556,20 @@ def test_cli_demo_end_to_end(tmp_path: Path) -> None:
          str(out)], cwd=ROOT, capture_output=True, text=True, timeout=60,
     )
     assert bad.returncode == 2 and "cannot read" in bad.stderr
+
+
+def test_perfect_switches_every_noise_off() -> None:
+    """``navd simulate --perfect``: every noise source and bias of every sensor off."""
+    root = Path(__file__).resolve().parents[1]
+    scn = perfect(load_scenario(root / "config" / "scenarios" / "deep-6000m.yaml"))
+    for name, cfg in scn.sensors.items():
+        for f in dataclasses.fields(cfg):
+            v = getattr(cfg, f.name)
+            if any(k in f.name for k in ("noise", "bias", "drift", "random_walk")):
+                assert v == 0.0 or v == [0.0, 0.0, 0.0], (name, f.name)
+        if hasattr(cfg, "scale_factor"):
+            assert cfg.scale_factor == 1.0
+    assert scn.sensors["usbl"].outlier_fraction == 0.0
+    assert scn.sensors["usbl"].dropout_fraction == 0.0
+    assert scn.sensors["dvl"].lock_loss == [[700.0, 790.0]]  # a schedule, not a noise
+    assert math.isclose(scn.sensors["dvl"].current_mps[0], 0.12)  # physics, not noise

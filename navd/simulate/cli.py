@@ -21,13 +21,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="capture directory to write (created if absent)")
     parser.add_argument("--seed", type=int, default=None,
                         help="override the scenario's seed")
+    parser.add_argument("--perfect", action="store_true",
+                        help="every sensor noise source and bias off, exact fixes "
+                        "(docs/simulator.md)")
     parser.add_argument("--check", action="store_true",
                         help="validate the scenario and exit")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
 
 
 def main(args: argparse.Namespace) -> int:
-    from navd.simulate.scenario import load_scenario, run_scenario
+    from navd.simulate.scenario import load_scenario, perfect, run_scenario
 
     try:
         scn = load_scenario(args.scenario)
@@ -36,6 +39,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     if args.seed is not None:
         scn.seed = int(args.seed)
+    if args.perfect:
+        scn = perfect(scn)
     if args.check:
         print(f"{args.scenario}: ok ({scn.duration_s:.0f} s, sensors: {', '.join(scn.sensors)})")
         return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import math
+import re
 import types
 import typing
 import zlib
@@ -134,6 +135,8 @@ class Scenario:
     description: str = ""
     source_text: str = ""
     source_file: str = "<scenario>"
+    perfect: bool = False
+    """Every sensor's noise and bias off (:func:`perfect`, ``navd simulate --perfect``)."""
 
     @property
     def t0_unix(self) -> float:
@@ -456,6 +459,42 @@ def build_profile(scn: Scenario) -> Profile:
     return prof
 
 
+#: ``--perfect``: every noise source and bias of every sensor off, by field name, so a sensor
+#: model added later is covered when it follows the naming convention (``*noise*``,
+#: ``*bias*``, ``*drift*``, ``*random_walk*``, ``clock_offset_s``, ``*_fraction`` of
+#: outliers/dropouts, ``scale_factor``). Latencies, the acoustic delay, the current, the
+#: lock-loss and dropout intervals are physics or schedule, not noise: they stay.
+_PERFECT_RULES: tuple[tuple[str, Any], ...] = (
+    (r"noise", 0.0),
+    (r"bias", 0.0),
+    (r"drift", 0.0),
+    (r"random_walk", 0.0),
+    (r"^clock_offset_s$", 0.0),
+    (r"^(outlier|dropout)_fraction$", 0.0),
+    (r"^scale_factor$", 1.0),
+)
+
+
+def perfect(scn: Scenario) -> Scenario:
+    """``scn`` with perfect sensors (:data:`_PERFECT_RULES`): exact fixes, exact attitude,
+    velocity and depth. What remains is the serial line's read quantisation of ``t_rx``
+    (half a read interval, <= 8 ms) on sensors without their own clock."""
+    sensors: dict[str, Any] = {}
+    for name, cfg in scn.sensors.items():
+        changes: dict[str, Any] = {}
+        for f in dataclasses.fields(cfg):
+            for pattern, value in _PERFECT_RULES:
+                if re.search(pattern, f.name):
+                    old = getattr(cfg, f.name)
+                    if isinstance(old, list):
+                        changes[f.name] = [value] * len(old)
+                    elif isinstance(old, (int, float)) and not isinstance(old, bool):
+                        changes[f.name] = value
+                    break
+        sensors[name] = dataclasses.replace(cfg, **changes)
+    return dataclasses.replace(scn, sensors=sensors, perfect=True)
+
+
 def make_truth(scn: Scenario) -> Truth:
     return build_truth(build_profile(scn), scn.t0_unix, scn.seabed, scn.ship, scn.truth.rate_hz)
 
@@ -619,8 +658,10 @@ def run_scenario(scn: Scenario, out_dir: str | Path, log: Callable[[str], None] 
     if not ports:
         why = "; ".join(f"{k}: {v}" for k, v in missing.items()) or "no sensor enabled"
         raise ConfigError(scn.source_file, "sensors", f"no sensor produced any output ({why})")
-    extra = {"simulated": {"scenario": scn.name, "seed": scn.seed,
-                           "generator": "navd simulate"}}
+    extra: dict[str, Any] = {"simulated": {"scenario": scn.name, "seed": scn.seed,
+                                           "generator": "navd simulate"}}
+    if scn.perfect:
+        extra["simulated"]["perfect"] = True
     write_manifest(out, Manifest(start_utc=utc_iso(scn.t0_unix), ports=ports, extra=extra))
     (out / "scenario.yaml").write_text(scn.source_text, encoding="utf-8")
     rows = write_truth_csv(str(out / "truth.csv"), truth, scn.truth.decimation)
@@ -632,6 +673,7 @@ def run_scenario(scn: Scenario, out_dir: str | Path, log: Callable[[str], None] 
     sim_info = {
         "scenario": scn.name,
         "seed": scn.seed,
+        **({"perfect": True} if scn.perfect else {}),
         "start_utc": utc_iso(scn.t0_unix),
         "duration_s": scn.duration_s,
         "truth": {"file": "truth.csv", "rate_hz": scn.truth.rate_hz,
