@@ -104,7 +104,45 @@ def tracker_config(info: dict[str, Any]) -> TrackerConfig:
     )
 
 
+def scenario_of(cap: Path, info: dict[str, Any]) -> sim.Scenario:
+    """The scenario a capture was simulated from, every sensor parameter with its default
+    (``--perfect`` applied when it was)."""
+    scn = sim.load_scenario(cap / "scenario.yaml")
+    return sim.perfect(scn) if info.get("perfect") else scn
+
+
+def true_noise(scn: sim.Scenario) -> dict[str, Any]:
+    """The filter's noise settings from every simulated sensor's TRUE noise (not the
+    priors: the filter's own initial uncertainties stay its defaults). The simulator's
+    scale factor, current and heading bias are constants: their random walks are 0."""
+    s = scn.sensors
+    kw: dict[str, Any] = {"scale_rw_per_sqrt_s": 0.0, "current_rw_mps_per_sqrt_s": 0.0}
+    if "usbl" in s:
+        u = s["usbl"]
+        lo, hi = u.outlier_min_m, u.outlier_max_m
+        kw.update(
+            usbl_sigma_floor_m=u.noise_floor_m,
+            usbl_sigma_slant_frac=u.noise_fraction,
+            usbl_sigma_model="hypot",
+            usbl_outlier_prob=u.outlier_fraction,
+            # displaced by lo..hi (uniform) in a random direction: RMS per axis
+            usbl_outlier_sigma_m=max(math.sqrt((lo * lo + lo * hi + hi * hi) / 6.0), 1.0),
+        )
+    if "dvl" in s:
+        kw.update(dvl_sigma_mps=s["dvl"].noise_mps, water_sigma_mps=s["dvl"].water_noise_mps)
+    if "depth" in s:
+        kw.update(depth_sigma_m=s["depth"].noise_m)
+    if "ahrs" in s:
+        a = s["ahrs"]
+        kw.update(
+            heading_sigma_deg=a.heading_noise_deg,
+            heading_bias_rw_deg_per_sqrt_s=a.heading_random_walk_deg_per_sqrt_h / 60.0,
+        )
+    return kw
+
+
 def fusion_config(info: dict[str, Any], **kw: Any) -> FusionConfig:
+    """The issue-4 bench's tuning: the USBL's true noise model, the rest the defaults."""
     u = info["sensors"]["usbl"]
     return FusionConfig(
         usbl_sigma_floor_m=float(u.get("noise_floor_m", 1.0)),

@@ -81,6 +81,9 @@ ports:
     serial: {baud: 4800}
     latency_s: 0.1
     timeout_s: 5.0
+    # options: {antenna: ship}   # ship (default) or vehicle: the vehicle's own GNSS receiver
+    #                            # (an AUV or glider at the surface), fused as position fixes
+    #                            # (filter.vehicle_gnss); its mounting lever_arm_m = the antenna
 
   usbl:                     # iXblue Posidonia / GAPS $PTSAG telegrams from the ship
     url: socket://192.168.1.21:4002
@@ -151,34 +154,53 @@ capture:
 # Tracker and fusion filter. Every key is optional; the values below are the defaults.
 filter:
   kind: fusion              # fusion (Kalman filter, every sensor) or dead_reckoning (the paper)
-  # USBL fixes: sigma per horizontal axis = floor + fraction x slant range
+  # USBL fixes: a fix that reports its own error ellipse ($PTSAQ, $PSIMSSB, $PSONLLD) is
+  # weighed with it (usbl_sigma_source: fix); else, per horizontal axis,
+  # hypot(floor, fraction x slant range from the ship's transducer) (model: linear = the sum)
   usbl_sigma_floor_m: 1.0
   usbl_sigma_slant_frac: 0.005   # 0.5 % of slant range (Posidonia spec, in good conditions)
+  usbl_sigma_model: hypot        # hypot or linear
+  usbl_sigma_source: fix         # fix (its own ellipse when reported, else the model) or model
+  usbl_sigma_min_m: 0.01         # no fix weighed better than this (the telegram's resolution)
   usbl_gate_chi2: 13.82          # chi-square gate on a fix's NIS, 2 dof: 13.82 = 99.9 %
+  usbl_likelihood: mixture       # inside the gate: mixture (good or outlier), huber, gaussian
+  usbl_outlier_prob: 0.03        # mixture: prior probability of an outlier
+  usbl_outlier_sigma_m: 50.0     # mixture: an outlier's spread per axis
+  usbl_huber_k: 2.5              # huber: fixes beyond 2.5 sigma down-weighted; 0 = off
   reacquire_after: 5             # this many consistent rejected fixes -> reset on the fixes
   reacquire_window_s: 120.0
   depth_sigma_m: 0.05
   depth_gate_chi2: 25.0
   dvl_sigma_mps: 0.01            # DVL velocity white noise per axis
-  heading_sigma_deg: 0.2         # AHRS heading white noise
+  heading_sigma_deg: 0.2         # AHRS heading white noise (an INS's own sigma replaces it)
   dvl_scale0: 1.0                # initial DVL scale factor (true/measured), from a calibration
-  scale_sigma0: 0.01             # initial DVL scale-factor uncertainty (1 %)
+  scale_sigma0: 0.01             # initial DVL scale-factor uncertainty (1 %; 0 = not estimated)
   scale_rw_per_sqrt_s: 1.0e-6
   heading_bias0_deg: 0.0         # initial heading bias (AHRS - true), from a calibration
   heading_bias_sigma0_deg: 3.0   # initial heading (alignment) bias uncertainty
   heading_bias_rw_deg_per_sqrt_s: 1.0e-3
+  heading_drift_sigma0_deg_per_h: 0.5        # the AHRS heading's linear drift, a state
+  heading_drift_rw_deg_per_h_per_sqrt_s: 0.0
   coast_accel_mps2: 0.02         # no valid DVL: constant velocity, random walk in acceleration
   coast_vel_sigma0_mps: 0.5      # velocity uncertainty when coasting starts with no DVL yet
   coast_vz_mps: 0.05             # while coasting the vertical follows the depth rate
   water_track: true              # bottom lock lost: coast on the DVL's water track + current
   water_sigma_mps: 0.01          # water-track white noise per axis
-  current_rw_mps_per_sqrt_s: 0.002  # the current's random walk while coasting on water track
-  current_tau_s: 120.0           # running mean of bottom minus water track = the current
-  current_sigma0_mps: 0.5        # current uncertainty before any bottom track measured it
+  current_sigma0_mps: 0.15       # the current (a state): its prior, per axis
+  current_rw_mps_per_sqrt_s: 0.002  # the current's random walk
+  current_gate_chi2: 13.82       # gate on each ping's bottom minus water track
   dvl_absent_s: 1.0              # no DVL sample for this long: coast on the IMU's clock
   depth_rate_window_s: 2.0
   depth_reacquire_after: 20      # consecutive rejected depth samples -> reset on the gauge
-  usbl_huber_k: 2.5              # fixes beyond 2.5 sigma are down-weighted (Huber); 0 = off
+  # no attitude port (or it is stale): the DVL's own heading/pitch/roll (PD0 variable leader)
+  dvl_attitude: true
+  dvl_attitude_heading_sigma_deg: 2.0    # its compass's white noise
+  dvl_attitude_heading_offset_deg: 0.0   # + magnetic declination + alignment (deg)
+  # the vehicle's own GNSS (an nmea port with options: {antenna: vehicle}) as fixes
+  vehicle_gnss: true
+  gnss_uere_m: 1.5               # without a GST: sigma per axis = HDOP x this
+  gnss_max_depth_m: 0.5          # ignored while deeper than this (the antenna is under water)
+  gnss_gate_chi2: 13.82
   history_s: 30.0                # how late a fix may arrive and still be applied at its time
   max_fix_lead_s: 1.0            # a fix stamped this far after its arrival: clocks disagree, refused
   time_of_validity: true

@@ -249,6 +249,8 @@ class GnssErrorStats:
     sigma_lon_m: float | None
     sigma_alt_m: float | None
     talker: str = ""
+    #: whose receiver, as :attr:`GnssFix.antenna` (the decoder's ``antenna`` option)
+    antenna: str = "ship"
 
 
 # --------------------------------------------------------------------------- USBL

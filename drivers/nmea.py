@@ -286,19 +286,30 @@ def _parse(fields: list[str]) -> _Raw:
 _Handler = Callable[["NmeaDecoder", str, list[str], float], list[Message]]
 
 
+#: the ``antenna`` option's values (:attr:`drivers.messages.GnssFix.antenna`)
+ANTENNAS = ("ship", "vehicle")
+
+
 class NmeaDecoder(NmeaLineDecoder):
     """Streaming NMEA 0183 decoder -> GnssFix, GnssVelocity, Heading, TimeOfDay,
     GnssErrorStats.
 
     Options: ``latency_s`` (for HDT/THS/VTG, and for time-less GGAs),
     ``require_checksum`` (default True: a sentence without ``*hh`` is rejected and counted
-    as ``no_checksum``).
+    as ``no_checksum``), ``antenna``: whose receiver the port reads, ``"ship"`` (the
+    support vessel's DGPS, default) or ``"vehicle"`` (the vehicle's own GNSS, a position
+    source at the surface); it goes into every ``GnssFix`` and ``GnssErrorStats``.
     """
 
     name: ClassVar[str] = "nmea"
 
-    def __init__(self, latency_s: float = 0.0, require_checksum: bool = True) -> None:
+    def __init__(
+        self, latency_s: float = 0.0, require_checksum: bool = True, antenna: str = "ship"
+    ) -> None:
+        if antenna not in ANTENNAS:
+            raise ValueError(f"antenna must be one of {', '.join(ANTENNAS)}, got {antenna!r}")
         super().__init__(latency_s=latency_s, require_checksum=require_checksum)
+        self.antenna = antenna
         self._ref_utc_us: int | None = None  # last full UTC time stamp (ZDA / RMC)
         self._ref_rx: float = 0.0  # t_rx of that sentence
 
@@ -373,6 +384,7 @@ class NmeaDecoder(NmeaLineDecoder):
             dgps_station=_text(r["ref_station_id"]),
             talker=talker,
             sentence="GGA",
+            antenna=self.antenna,
         )
         return [fix]
 
@@ -392,6 +404,7 @@ class NmeaDecoder(NmeaLineDecoder):
             quality=quality,
             talker=talker,
             sentence="GLL",
+            antenna=self.antenna,
         )
         return [fix]
 
@@ -431,6 +444,7 @@ class NmeaDecoder(NmeaLineDecoder):
             quality=quality,
             talker=talker,
             sentence="RMC",
+            antenna=self.antenna,
         )
         vel = GnssVelocity(
             t_rx=t_rx,
@@ -530,6 +544,7 @@ class NmeaDecoder(NmeaLineDecoder):
             sigma_lon_m=_float(r["std_dev_longitude"]),
             sigma_alt_m=_float(r["std_dev_altitude"]),
             talker=talker,
+            antenna=self.antenna,
         )
         return [gst]
 

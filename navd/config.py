@@ -285,11 +285,27 @@ class FusionConfig:
     usbl_sigma_floor_m: float = 1.0
     """USBL fix sigma, constant part ``a`` (m, per horizontal axis)."""
     usbl_sigma_slant_frac: float = 0.005
-    """USBL fix sigma, part proportional to slant range ``b`` (0.005 = 0.5 %)."""
+    """USBL fix sigma, part proportional to the slant range ``b`` (0.005 = 0.5 %)."""
+    usbl_sigma_model: Literal["hypot", "linear"] = "hypot"
+    """How ``a`` and ``b R`` combine: ``hypot(a, b R)`` (independent errors) or ``a + b R``."""
+    usbl_sigma_source: Literal["fix", "model"] = "fix"
+    """``fix``: a fix that reports its own uncertainty (error ellipse: $PTSAQ, $PSIMSSB,
+    $PSONLLD) is weighed with it, the model as the fallback; ``model``: always the model."""
+    usbl_sigma_min_m: float = 0.01
+    """No fix is weighed as better than this (m): the telegram's resolution, and what keeps
+    a noise configured as 0 (a perfect simulation) well defined."""
     usbl_gate_chi2: float = 13.82
     """Gate on a fix's NIS (2 dof): 13.82 = 99.9 %."""
+    usbl_likelihood: Literal["mixture", "huber", "gaussian"] = "mixture"
+    """How a fix inside the gate is weighed: ``mixture`` (good with probability 1 - p, else
+    an outlier: the 1-4 sigma outliers the gate cannot tell from noise pull by their chance
+    of being good), ``huber`` (weight k/d beyond ``usbl_huber_k`` sigma), ``gaussian``."""
+    usbl_outlier_prob: float = 0.03
+    """Mixture: the prior probability of an outlier."""
+    usbl_outlier_sigma_m: float = 50.0
+    """Mixture: the spread of an outlier per axis (m)."""
     usbl_huber_k: float = 2.5
-    """Fixes beyond this many sigma are down-weighted (Huber, weight k/d); 0 = off."""
+    """Huber: fixes beyond this many sigma are down-weighted (weight k/d); 0 = off."""
     reacquire_after: int = 5
     """Consecutive rejected fixes, mutually consistent, after which the filter re-acquires."""
     reacquire_window_s: float = 120.0
@@ -301,17 +317,21 @@ class FusionConfig:
     dvl_sigma_mps: float = 0.01
     """DVL velocity white noise per axis (m/s)."""
     heading_sigma_deg: float = 0.2
-    """AHRS heading white noise (deg)."""
+    """AHRS heading white noise (deg); an INS's own heading sigma replaces it."""
     dvl_scale0: float = 1.0
     """Initial DVL scale factor (true / measured speed), e.g. from a previous dive."""
     scale_sigma0: float = 0.01
-    """Initial uncertainty of the DVL scale factor."""
+    """Initial uncertainty of the DVL scale factor (0: calibrated, not estimated)."""
     scale_rw_per_sqrt_s: float = 1e-6
     heading_bias0_deg: float = 0.0
     """Initial heading bias (AHRS heading - true heading, deg), e.g. from a calibration."""
     heading_bias_sigma0_deg: float = 3.0
-    """Initial uncertainty of the heading bias (deg)."""
+    """Initial uncertainty of the heading bias (deg; 0: aligned, not estimated)."""
     heading_bias_rw_deg_per_sqrt_s: float = 1e-3
+    heading_drift_sigma0_deg_per_h: float = 0.5
+    """Initial uncertainty of the heading bias's linear drift (deg/h; an AHRS drifts)."""
+    heading_drift_rw_deg_per_h_per_sqrt_s: float = 0.0
+    """Random walk of that drift rate."""
     coast_accel_mps2: float = 0.02
     """Coasting (no valid DVL): random-walk acceleration of the constant-velocity model."""
     coast_vel_sigma0_mps: float = 0.5
@@ -319,22 +339,38 @@ class FusionConfig:
     coast_vz_mps: float = 0.05
     """While coasting, the vertical follows the depth gauge's rate, with this white noise."""
     water_track: bool = True
-    """Coast on the DVL's water-track velocity plus an estimated current when the bottom
-    track is invalid and the DVL gives one (else at constant velocity)."""
+    """Coast on the DVL's water-track velocity plus the current when the bottom track is
+    invalid and the DVL gives one (else at constant velocity)."""
     water_sigma_mps: float = 0.01
     """Water-track white noise per axis (m/s)."""
+    current_sigma0_mps: float = 0.15
+    """Prior of the current (m/s per axis), a state from the start: measured as bottom
+    minus water track on every ping with both, corrected by the fixes while coasting."""
     current_rw_mps_per_sqrt_s: float = 0.002
-    """Random walk of the current while coasting on the water track (m/s/sqrt(s))."""
-    current_tau_s: float = 120.0
-    """Time constant of the running mean of bottom minus water track (the current)."""
-    current_sigma0_mps: float = 0.5
-    """Current uncertainty when water-track coasting starts before any bottom track."""
+    """Random walk of the current (m/s/sqrt(s))."""
+    current_gate_chi2: float = 13.82
+    """Gate on a ping's bottom-minus-water-track NIS (2 dof)."""
     depth_rate_window_s: float = 2.0
     """Depth samples used for the depth rate that drives the vertical while coasting."""
     depth_reacquire_after: int = 20
     """Consecutive rejected depth samples after which the height is reset on the gauge."""
     dvl_absent_s: float = 1.0
     """With no DVL sample for this long, the filter coasts on the IMU's time (5 Hz)."""
+    dvl_attitude: bool = True
+    """No attitude port, or it is stale: use the DVL's own heading, pitch and roll (PD0
+    variable leader), with ``dvl_attitude_heading_sigma_deg`` (status: attitude "dvl")."""
+    dvl_attitude_heading_sigma_deg: float = 2.0
+    """White noise of the DVL's own (magnetic) compass (deg)."""
+    dvl_attitude_heading_offset_deg: float = 0.0
+    """Added to the DVL's heading: the magnetic declination plus its alignment (deg)."""
+    vehicle_gnss: bool = True
+    """Fuse the vehicle's own GNSS (an ``antenna: vehicle`` NMEA port) as absolute fixes."""
+    gnss_uere_m: float = 1.5
+    """Without a GST: a vehicle GNSS fix's sigma per axis = HDOP x this (m)."""
+    gnss_max_depth_m: float = 0.5
+    """A vehicle GNSS fix is ignored while the vehicle is deeper than this (m)."""
+    gnss_gate_chi2: float = 13.82
+    """Gate on a vehicle GNSS fix's NIS (2 dof)."""
     history_s: float = 30.0
     """How far back a late measurement may still be applied (>= the USBL delay)."""
     max_fix_lead_s: float = 1.0
@@ -348,7 +384,7 @@ class FusionConfig:
     """Keep every final step for :meth:`FusionTracker.smoothed` (replays; memory grows)."""
     usbl_transducer_lever_m: Vec3 = (0.0, 0.0, 0.0)
     """Ship frame (fwd, stbd, down) position of the USBL array relative to the GNSS
-    antenna, for relative ($PTSAX) fixes."""
+    antenna: for relative ($PTSAX) fixes and the slant range."""
     max_fix_records: int = 2000
     """Bounded log of fix decisions kept when not recording for the smoother."""
     max_time_skew_s: float = 600.0
@@ -370,8 +406,10 @@ class FusionConfig:
             return None
         if not math.isfinite(value):
             return f"must be a finite number, got {value!r}"
-        if name in ("heading_bias0_deg", "depth_min_m"):
+        if name in ("heading_bias0_deg", "depth_min_m", "dvl_attitude_heading_offset_deg"):
             return None if -180.0 <= value <= 180.0 else f"must be within ±180, got {value!r}"
+        if name == "usbl_outlier_prob" and not value < 1.0:
+            return f"must be a probability below 1, got {value!r}"
         if name in _MAY_BE_ZERO:
             return None if value >= 0 else f"must be >= 0, got {value!r}"
         return None if value > 0 else f"must be > 0, got {value!r}"
@@ -379,8 +417,19 @@ class FusionConfig:
 
 _MAY_BE_ZERO = frozenset(
     {
+        "usbl_sigma_floor_m",
         "usbl_sigma_slant_frac",
         "usbl_huber_k",
+        "usbl_outlier_prob",
+        "depth_sigma_m",
+        "dvl_sigma_mps",
+        "water_sigma_mps",
+        "scale_sigma0",
+        "heading_bias_sigma0_deg",
+        "heading_drift_sigma0_deg_per_h",
+        "heading_drift_rw_deg_per_h_per_sqrt_s",
+        "current_sigma0_mps",
+        "dvl_attitude_heading_sigma_deg",
         "scale_rw_per_sqrt_s",
         "heading_bias_rw_deg_per_sqrt_s",
         "coast_accel_mps2",

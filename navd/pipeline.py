@@ -92,7 +92,8 @@ def make_tracker(config: Config, *, smooth: bool = False) -> Tracker:
 def tracker_config(config: Config) -> TrackerConfig:
     """Map navd's configuration onto :class:`navd.tracker.TrackerConfig`: the mounting of
     each sensor port goes to the field of its driver's sensor kind (``drivers.REGISTRY``;
-    the first enabled port of a kind wins), the vehicle's beacon id and geoid separation,
+    the first enabled port of a kind wins; a GNSS port with ``antenna: vehicle`` gives
+    the vehicle's own antenna), the vehicle's beacon id and geoid separation,
     and the filter's DVL gap."""
     fields = {f.name for f in dataclasses.fields(TrackerConfig)}
     kwargs: dict[str, Any] = {}
@@ -100,6 +101,8 @@ def tracker_config(config: Config) -> TrackerConfig:
         kind = drivers.REGISTRY[port.driver].sensor
         if port.enabled and kind in fields and kind not in kwargs:
             kwargs[kind] = port.mounting
+        if port.enabled and kind == "gnss" and port.options.get("antenna") == "vehicle":
+            kwargs.setdefault("vehicle_gnss", port.mounting)  # the vehicle's own antenna
     if config.vehicle.usbl_beacon_id is not None:
         kwargs["usbl_beacon_id"] = config.vehicle.usbl_beacon_id
     kwargs["geoid_sep_m"] = config.vehicle.geoid_sep_m

@@ -94,6 +94,8 @@ class TrackerConfig:
     imu: Mounting = field(default_factory=Mounting)
     depth: Mounting = field(default_factory=Mounting)
     usbl: Mounting = field(default_factory=Mounting)
+    vehicle_gnss: Mounting = field(default_factory=Mounting)
+    """The vehicle's own GNSS antenna (an NMEA port with ``antenna: vehicle``)."""
     dvl_kind: str = "bottom"
     """Which DVL velocity drives the tracker ("bottom" = over ground)."""
     dvl_hold_s: float = 1.0
@@ -128,6 +130,7 @@ class TrackerStats:
     imu_samples: int = 0
     imu_out_of_order: int = 0
     imu_no_attitude: int = 0
+    imu_aligning: int = 0
     depth_used: int = 0
     usbl_rejected: int = 0
     usbl_ignored: int = 0
@@ -174,6 +177,8 @@ class _TrackerBase:
         self._att_q: list[tuple[float, ...]] = []
         self._att_w: list[Vec3] = []
         self._geoid_sep: float | None = None
+        #: (t_valid, deg) of the newest heading sigma an INS reported with its attitude
+        self._heading_sigma: tuple[float, float] | None = None
         self._depth: tuple[float, float] | None = None  # (t_valid, depth of reference point)
         self._initialised = False
         self._t = 0.0  # time of the position state
@@ -282,6 +287,11 @@ class _TrackerBase:
 
     def _on_imu(self, m: ImuSample) -> None:
         self.stats.imu_samples += 1
+        if m.aligning:  # an INS still aligning: its attitude is not yet true
+            self.stats.imu_aligning += 1
+            return
+        if m.heading_sigma_deg is not None and math.isfinite(m.heading_sigma_deg):
+            self._heading_sigma = (m.t_valid, m.heading_sigma_deg)
         q: tuple[float, ...]
         if m.roll_deg is not None and m.pitch_deg is not None and m.heading_deg is not None:
             q = (m.roll_deg * _D2R, m.pitch_deg * _D2R, m.heading_deg * _D2R)  # see _quat

@@ -37,10 +37,14 @@ def stream(
     lock_loss: tuple[float, float] | None = None,
     seed: int = 1,
     current_ne_mps: tuple[float, float] | None = None,
+    descent_mps: float = 0.0,
+    depth_outlier_every: int = 0,
 ) -> list[object]:
     """Messages of a straight run; with ``current_ne_mps`` the DVL also reports its water
     track (the velocity through water, = over ground minus the current), valid
-    throughout, just before each bottom-track sample of the same ping."""
+    throughout, just before each bottom-track sample of the same ping. ``descent_mps``:
+    the depth grows at that rate from 500 m (the DVL's body z); every
+    ``depth_outlier_every``-th depth sample is 5 m off."""
     rng = np.random.default_rng(seed)
     msgs: list[tuple[float, int, object]] = []
     n = 0
@@ -77,11 +81,18 @@ def stream(
             v = (
                 None
                 if lost
-                else (speed * dvl_scale + rng.normal(0, 0.005), rng.normal(0, 0.005), 0.0)
+                else (
+                    speed * dvl_scale + rng.normal(0, 0.005),
+                    rng.normal(0, 0.005),
+                    descent_mps * dvl_scale,
+                )
             )
             add(t, DvlVelocity(t, t, "bottom", "instrument", (None,) * 4, v, "instrument"))
         if k % 10 == 5:  # depth at 10 Hz
-            add(t, Depth(t, t, 500.0 + rng.normal(0, 0.02)))
+            d = 500.0 + descent_mps * (t - T0) + rng.normal(0, 0.02)
+            if depth_outlier_every and (k // 10) % depth_outlier_every == 7:
+                d += 5.0
+            add(t, Depth(t, t, d))
         if k % 100 == 0:
             add(
                 t,
@@ -106,7 +117,7 @@ def stream(
                     math.degrees(lat),
                     math.degrees(lon),
                     0xF,
-                    500.0,
+                    500.0 + descent_mps * (t - T0),
                     1,
                     None,
                 ),
@@ -207,22 +218,25 @@ def test_water_track_coasting_with_the_current() -> None:
     ft, sols = run(msgs)
     _, cv = run(msgs, water_track=False)
     assert ft.fstats.water_track_steps >= 440  # 90 s at 5 Hz
-    assert ft._current is not None
-    assert ft._current == pytest.approx((0.3, -0.2), abs=0.01)
+    assert ft.state is not None
+    assert ft.state.current_ned_mps == pytest.approx((0.3, -0.2), abs=0.01)
     i_loss = next(i for i, s in enumerate(sols) if s.mode == "coasting")
     i_back = next(i for i in range(i_loss, len(sols)) if sols[i].mode != "coasting")
-    for i in (i_loss, i_back):
+    # at loss: the motion and nothing else; back on the bottom, the first ping measures the
+    # current again and corrects the coasted position by its correlation (a fraction of
+    # the position's sigma, 0.84 m here)
+    for i, tol in ((i_loss, 0.1), (i_back, 0.3)):
         a, b = sols[i - 1], sols[i]
         n, e, _ = g.geodetic_to_ned(
             math.radians(b.lat_deg), math.radians(b.lon_deg), 0,  # type: ignore[arg-type]
             math.radians(a.lat_deg), math.radians(a.lon_deg), 0,  # type: ignore[arg-type]
         )
-        assert abs(math.hypot(n, e) - 1.0 * (b.t_valid - a.t_valid)) < 0.1
+        assert abs(math.hypot(n, e) - 1.0 * (b.t_valid - a.t_valid)) < tol
     end = sols[i_back - 1]
     end_cv = next(s for s in cv if s.t_valid == end.t_valid)
     assert end.sigma_north_m < 0.7 * end_cv.sigma_north_m  # type: ignore[operator]
     assert horiz_error(end) < 2.0
-    assert ft.state is not None and ft.state.current_ned_mps is None  # back on the bottom
+    assert ft.state.mode == "bottom"  # back on the bottom, the current still known
 
 
 def test_smoother_beats_filter() -> None:
@@ -316,3 +330,84 @@ def test_relative_fixes_with_ship_gnss_and_heading_equal_absolute_ones() -> None
     pairs = {x.t_valid: x for x in a}
     diffs = [abs(horiz_error(pairs[y.t_valid]) - horiz_error(y)) for y in b[25:]]
     assert max(diffs) < 0.05
+
+
+# ----------------------------------------------------------------------------- issue 15
+
+
+def test_ship_heading_and_longitude_interpolate_across_north_and_the_antimeridian() -> None:
+    """Issue 15 defect 2: the ship history used for relative ($PTSAX) fixes interpolated
+    359 -> 1 degrees as 180 and a longitude across 180 degrees as 0: the relative fix was
+    rotated half a turn, or put on the other side of the Earth."""
+    from drivers.messages import Heading, UsblRelative
+
+    lat0 = math.radians(10.0)
+    ft = FusionTracker(TrackerConfig(usbl_beacon_id=1), FusionConfig())
+    # the ship sits on the antimeridian, its heading swinging across north, GGA and HDT
+    # once a second; the fix at t + 0.5 s lies between two of each
+    for k in range(4):
+        t = T0 + k
+        lon = 179.99999 if k % 2 == 0 else -179.99999
+        ft.on_message(GnssFix(t, t, 10.0, lon, 2, geoid_sep_m=0.0, alt_msl_m=0.0))
+        ft.on_message(Heading(t, t, 359.0 if k % 2 == 0 else 1.0))
+    # a beacon 100 m ahead of the array, fixed half-way between two ship samples: north
+    # of the ship, on the antimeridian (it starts the filter: the fix log has it)
+    ft.on_message(UsblRelative(T0 + 3.0, T0 + 0.5, 1, 1, 100.0, 0.0, 0xF, 50.0, 1, None))
+    assert len(ft.fix_log) == 1
+    rec = ft.fix_log[0]
+    n, e, _ = g.geodetic_to_ned(
+        math.radians(rec.lat_deg), math.radians(rec.lon_deg), 0.0, lat0, math.pi, 0.0
+    )
+    assert abs(n - 100.0) < 0.01 and abs(e) < 0.01
+    ship = ft.ship.position(T0 + 0.5)
+    assert ship is not None and abs(abs(math.degrees(ship[1])) - 180.0) < 1e-5
+    hdg = ft.ship.heading(T0 + 0.5)
+    assert hdg is not None and min(hdg, 2 * math.pi - hdg) < 1e-9  # north, not south
+
+
+def test_counters_count_each_message_once_whatever_the_rollbacks() -> None:
+    """Issue 15 defect 3: counters incremented inside the re-run steps counted a depth
+    rejection again at every rollback (442 against 211 on the same data at zero delay)."""
+    counts = {}
+    for delay in (0.0, 4.0):
+        ft, _ = run(stream(duration_s=300.0, depth_outlier_every=50, usbl_delay_s=delay))
+        ft.finish()
+        counts[delay] = (ft.fstats.depth_rejected, ft.fstats.fixes_accepted, ft.rollbacks)
+    assert counts[4.0][2] > 50  # every late fix rolled the filter back
+    assert counts[4.0][:2] == counts[0.0][:2]
+    assert counts[0.0][0] == 60  # every 5 m depth outlier after the first fix, once
+
+
+def test_initialisation_takes_the_depth_at_the_fix_time_of_validity() -> None:
+    """Issue 15 defect 4: initialised with the newest depth (at the fix's arrival, 4 s
+    later) and without the depths in between, a vehicle descending at 0.8 m/s started
+    3.2 m deep of the truth against an initial vertical sigma of 0.15 m."""
+    _ft, sols = run(stream(duration_s=60.0, descent_mps=0.8, usbl_delay_s=4.0))
+    first = next(s for s in sols if s.lat_deg is not None)
+    assert first.depth_m == pytest.approx(500.0 + 0.8 * (first.t_valid - T0), abs=0.05)
+    assert first.sigma_down_m is not None and first.sigma_down_m < 0.1
+
+
+def test_the_current_is_a_state_the_smoother_carries_back_into_the_descent() -> None:
+    """Issue 15 defect 5: the current was re-seeded at each coast entry and reset on the
+    bottom, so the smoother could not carry the current the bottom phase measured back
+    into a descent without bottom lock. Now it is a state: measured as bottom minus water
+    track on every ping, smoothed like the rest."""
+    msgs = stream(duration_s=600.0, lock_loss=(0.0, 300.0), current_ne_mps=(0.3, -0.2))
+    ft, sols = run(msgs, record_for_smoother=True)
+    ft.finish()
+    early = [s for s in ft.final_states() if s.t - T0 <= 30.0]
+    assert max(math.dist(s.current_ned_mps, (0.3, -0.2)) for s in early) > 0.1  # not yet
+    from navd.fusion.smoother import rts_smooth
+
+    smooth = rts_smooth([p for p, _s, _d in ft._final], ft.final_states())
+    for s in smooth:
+        if s.t - T0 <= 300.0:
+            assert math.dist(s.current_ned_mps, (0.3, -0.2)) < 0.03, s.t - T0
+    sm = ft.smoothed()
+
+    def rms(xs: list[Solution]) -> float:
+        e = [horiz_error(s) for s in xs if s.lat_deg is not None and 10 <= s.t_valid - T0 < 300]
+        return math.sqrt(sum(x * x for x in e) / len(e))
+
+    assert rms(sm) < 0.5 * rms(sols)

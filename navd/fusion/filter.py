@@ -4,27 +4,34 @@ that applies every measurement at its time of validity.
 What it does beyond the paper (its "future work"):
 
 - **State**: position (ECEF nominal, NED error), DVL scale factor, heading (alignment)
-  bias — see :mod:`navd.fusion.ekf`.
-- **Time of validity**: DVL samples form the propagation grid; depth and USBL fixes are
-  inserted at their ``t_valid`` into a bounded history (:mod:`navd.fusion.history`); a
-  fix that arrives seconds late rolls the filter back and re-propagates the buffered
-  inputs. Output continues at the DVL rate while a fix is in flight.
-- **USBL model**: absolute fixes (``$PTSAG`` of the vehicle's beacon) or relative ones
-  (``$PTSAX`` + the ship's DGPS position and heading + the transducer lever arm); sigma =
-  ``a + b * slant range``, the slant range from the ship's position (GGA history,
-  interpolated to the fix time) to the estimate. Other beacons are tracked as USBL-only
-  targets (:attr:`FusionTracker.targets`).
+  bias and its linear drift, the held velocity and the water current — see
+  :mod:`navd.fusion.ekf`.
+- **Time of validity**: DVL samples form the propagation grid; depth, the current, USBL
+  and GNSS fixes are inserted at their ``t_valid`` into a bounded history
+  (:mod:`navd.fusion.history`); a fix that arrives seconds late rolls the filter back and
+  re-propagates the buffered inputs. Output continues at the DVL rate while a fix is in
+  flight. Counters are taken once per message, when its step leaves the history.
+- **Absolute fixes** (:mod:`navd.fusion.fixes`): USBL fixes (``$PTSAG`` of the vehicle's
+  beacon, or ``$PTSAX`` + the ship's DGPS position and heading + the array's lever arm:
+  :mod:`navd.fusion.ship`), weighed with their own error ellipse when the USBL reports one
+  (a quality message that follows its fix re-applies it), else ``hypot(a, b R)``; the
+  vehicle's own GNSS (an ``antenna: vehicle`` NMEA port) near the surface. Other beacons
+  are tracked as USBL-only targets (:attr:`FusionTracker.targets`).
 - **Depth** updates the ellipsoidal height (geoid separation - depth, errata 7).
-- **Outliers**: a chi-square gate on each fix's normalised innovation squared (NIS). A run
-  of rejected fixes that agree with each other (the estimate is wrong, not the fixes, e.g.
+- **Outliers**: a chi-square gate on each fix's normalised innovation squared (NIS), and
+  inside it a heavy-tailed likelihood (good fix or outlier, ``usbl_likelihood``). A run of
+  rejected fixes that agree with each other (the estimate is wrong, not the fixes, e.g.
   after a long dropout) re-acquires: the position is reset to the latest fix.
 - **Bottom-lock loss**: an invalid bottom-track sample coasts on the DVL's water track
-  (its water-mass layer, when the DVL gives one) plus the current, estimated as bottom
-  minus water track while both were valid and then corrected by the fixes; without water
-  track, on the last corrected velocity with a covariance that grows as a random walk in
-  acceleration. No position step at loss or re-acquisition (the trapezoid starts from
-  the held velocity).
-- **Uncertainty out**: sigma north/east/down in every :class:`~navd.solution.Solution`.
+  (its water-mass layer, when the DVL gives one) plus the current, a state measured as
+  bottom minus water track on every ping with both; without water track, on the last
+  corrected velocity with a covariance that grows as a random walk in acceleration. No
+  position step at loss or re-acquisition (the trapezoid starts from the held velocity).
+- **Attitude**: the IMU/AHRS/INS port (an INS's own heading sigma when it reports one,
+  never while it aligns); without one, or stale, the DVL's own heading, pitch and roll
+  with a compass's sigma (``counters()["attitude"]`` says which).
+- **Uncertainty out**: sigma north/east/down in every :class:`~navd.solution.Solution`;
+  each sensor's mean NIS against its expected value in :meth:`FusionTracker.counters`.
 - **Smoother**: with ``FusionConfig.record_for_smoother`` the final steps are kept and
   :meth:`FusionTracker.smoothed` runs a Rauch-Tung-Striebel pass (replays only).
 
@@ -35,15 +42,19 @@ Deterministic: no clock inside; the same messages give the same output.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
+import drivers.messages as messages
 from drivers.messages import (
     Depth,
+    DvlEnsemble,
     DvlVelocity,
+    GnssErrorStats,
     GnssFix,
     Heading,
     ImuSample,
@@ -54,7 +65,10 @@ from drivers.messages import (
 from navd import geodesy as g
 from navd.config import FusionConfig
 from navd.fusion import ekf
+from navd.fusion.fixes import FixNoise, FixUncertainty, gnss_noise, reported, transducer_ecef
+from navd.fusion.fixes import usbl_noise as _usbl_noise
 from navd.fusion.history import History, Measurement, Step
+from navd.fusion.ship import ShipHistory, TimeSeries
 from navd.fusion.smoother import rts_smooth
 from navd.solution import FixRecord, Solution
 from navd.tracker import TrackerConfig, _Attitude, _TrackerBase
@@ -62,6 +76,10 @@ from navd.tracker import TrackerConfig, _Attitude, _TrackerBase
 Vec3 = tuple[float, float, float]
 _D2R = math.pi / 180.0
 _R2D = 180.0 / math.pi
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+
+#: the iXblue fix-quality message ($PTSAQ), once the USBL driver declares it
+_UsblQuality: type | None = getattr(messages, "UsblQuality", None)
 
 
 def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
@@ -71,6 +89,7 @@ def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
         heading_rad=f.heading_sigma_deg * _D2R,
         scale_per_sqrt_s=f.scale_rw_per_sqrt_s,
         bias_rad_per_sqrt_s=f.heading_bias_rw_deg_per_sqrt_s * _D2R,
+        drift_rad_per_s_per_sqrt_s=f.heading_drift_rw_deg_per_h_per_sqrt_s * _D2R / 3600.0,
         coast_accel_mps2=f.coast_accel_mps2,
         coast_vz_mps=f.coast_vz_mps,
         water_vel_mps=f.water_sigma_mps,
@@ -78,43 +97,84 @@ def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
     )
 
 
+def likelihood(f: FusionConfig) -> ekf.Likelihood:
+    """The fixes' likelihood from the tuning."""
+    kind = f.usbl_likelihood
+    if kind == "huber" and f.usbl_huber_k <= 0.0:
+        kind = "gaussian"
+    return ekf.Likelihood(kind, f.usbl_huber_k, f.usbl_outlier_prob, f.usbl_outlier_sigma_m)
+
+
 @dataclass(frozen=True, slots=True)
 class _Dvl:
-    """A propagation input: mechanised NED velocity (None: invalid) and the attitude."""
+    """A step: the propagation input and the attitude it was mechanised with."""
 
-    u_ned: Vec3 | None
+    motion: ekf.Motion
     roll_deg: float | None
     pitch_deg: float | None
     heading_deg: float | None
-    vz_mps: float | None = None  # depth rate (down), to coast on when u_ned is None
-    u_water: Vec3 | None = None  # mechanised water track, to coast on when u_ned is None
-    current0: tuple[float, float] | None = None  # current (N, E) to start water coasting
-    current_sigma_mps: float = 0.5
+    attitude: str = ""  # "imu", "dvl" or "" (none)
+
+    @property
+    def valid(self) -> bool:
+        return self.motion.u_ned is not None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class _Fix:
+    """An absolute fix waiting in (or applied from) the history."""
+
+    kind: str  # "usbl" or "gnss"
     lat_rad: float
     lon_rad: float
     record: FixRecord
-    ship: Vec3 | None  # ship ECEF at t_valid, for the slant range
+    t_msg: float  # the message's own t_valid (what a quality message refers to)
+    ship: Vec3 | None = None  # USBL: the ship's transducer (ECEF) at t_valid, slant range
+    own: FixUncertainty | None = None  # USBL: the fix's own uncertainty, when reported
+    noise: FixNoise | None = None  # GNSS: fixed at decoding
+
+
+@dataclass(slots=True)
+class _Scalar:
+    """A depth (height) or current measurement and the decision on it."""
+
+    value: Any  # height (m) or the bottom - water difference (mechanised NED, m/s)
+    accepted: bool = True
+    reason: str = ""
+    nis: float | None = None
 
 
 @dataclass(slots=True)
 class FusionStats:
+    """Counters; each message counted once (when its step becomes final)."""
+
     fixes: int = 0
     fixes_accepted: int = 0
     fixes_rejected: int = 0
     reacquisitions: int = 0
     fixes_too_old: int = 0
     fixes_clock: int = 0
+    fix_sigma_reported: int = 0
+    qualities_attached: int = 0
+    qualities_unmatched: int = 0
     depth_rejected: int = 0
     depth_reacquisitions: int = 0
+    current_updates: int = 0
+    current_rejected: int = 0
+    gnss_fixes: int = 0
+    gnss_accepted: int = 0
+    gnss_rejected: int = 0
+    gnss_submerged: int = 0
     dvl_invalid: int = 0
     dvl_absent_steps: int = 0
+    dvl_attitude_steps: int = 0
     water_track_steps: int = 0
     implausible: dict[str, int] = field(default_factory=dict)
     targets: dict[int, int] = field(default_factory=dict)
+
+
+#: NIS degrees of freedom per measurement kind
+_DOF = {"usbl": 2, "gnss": 2, "depth": 1, "current": 2}
 
 
 class FusionTracker(_TrackerBase):
@@ -124,22 +184,27 @@ class FusionTracker(_TrackerBase):
         self, config: TrackerConfig | None = None, fusion: FusionConfig | None = None
     ) -> None:
         super().__init__(config)
-        self.fusion = fusion if fusion is not None else FusionConfig()
-        self._q = process_noise(self.fusion)
+        self.fusion = f = fusion if fusion is not None else FusionConfig()
+        self._q = process_noise(f)
+        self._lk = likelihood(f)
         self.fstats = FusionStats()
         self._hist: History[ekf.FilterState] | None = None
         self._pending_dvl: deque[tuple[float, _Dvl]] = deque()
-        self._ship: deque[tuple[float, float, float, float]] = deque()  # t, lat, lon, h
-        self._ship_heading: deque[tuple[float, float]] = deque()  # t, heading rad
+        self.ship = ShipHistory(max(f.history_s, 60.0))
         self._final: list[tuple[ekf.FilterState, ekf.FilterState, _Dvl | None]] = []
         self.fix_log: deque[FixRecord] | list[FixRecord] = (
-            [] if self.fusion.record_for_smoother else deque(maxlen=self.fusion.max_fix_records)
+            [] if f.record_for_smoother else deque(maxlen=f.max_fix_records)
         )
-        self._depth_hist: deque[tuple[float, float]] = deque()
+        #: reference-point depths over the history (initialisation at a fix's t_valid, the
+        #: depth rate while coasting)
+        self._depths = TimeSeries(f.history_s + 10.0)
         self._t_dvl = -math.inf  # t_valid of the newest DVL sample (absent-DVL coasting)
         self._water: tuple[float, Vec3] | None = None  # newest valid water track (t, NED)
-        self._current: tuple[float, float] | None = None  # bottom - water track, running mean
-        self._t_current = -math.inf  # when the running mean was last fed
+        self._dvl_euler: tuple[float, float, float, float] | None = None  # t, r, p, h (deg)
+        self._gst: GnssErrorStats | None = None  # the vehicle GNSS's newest GST
+        self._t_gnss = -math.inf  # t_valid of the last vehicle GNSS fix fused
+        self._nis: dict[str, list[float]] = {k: [0, 0.0] for k in _DOF}
+        self._attitude_source = ""
         self.targets: dict[int, FixRecord] = {}
         """Last fix of every other beacon (USBL-only targets, e.g. a TMS)."""
 
@@ -161,27 +226,38 @@ class FusionTracker(_TrackerBase):
             return self._dvl_absent(msg.t_valid)
         if isinstance(msg, DvlVelocity):
             return self._fusion_dvl(msg)
+        if isinstance(msg, DvlEnsemble):
+            self._on_ensemble(msg)
+            return []
         if isinstance(msg, Depth):
             self._fusion_depth(msg)
             return []
         if isinstance(msg, GnssFix):
-            self._on_gnss(msg)
+            return self._on_gnss(msg)
+        if isinstance(msg, GnssErrorStats):
+            if msg.antenna == "vehicle":
+                self._gst = msg
             return []
         if isinstance(msg, UsblFix):
             return self._fusion_usbl(msg)
         if isinstance(msg, UsblRelative):
-            fix = self._relative_to_absolute(msg)
+            fix = self.ship.to_absolute(msg, self.fusion.usbl_transducer_lever_m)
             return self._fusion_usbl(fix) if fix is not None else []
+        if _UsblQuality is not None and isinstance(msg, _UsblQuality):
+            self.on_quality(msg)
+            return []
         if (
             isinstance(msg, (Heading, UsblShipHeading))
             and msg.heading_deg is not None
             and math.isfinite(msg.heading_deg)
         ):
-            self._push(self._ship_heading, (msg.t_valid, msg.heading_deg * _D2R))
+            self.ship.add_heading(msg.t_valid, msg.heading_deg * _D2R)
         return []
 
     def _implausible_imu(self, m: ImuSample) -> str | None:
         """:meth:`_implausible` for an ImuSample."""
+        if m.aligning:
+            return "ImuSample.aligning"  # an INS still aligning: its attitude is not yet true
         t_valid = m.t_valid
         if not math.isfinite(t_valid):
             return None
@@ -219,25 +295,46 @@ class FusionTracker(_TrackerBase):
             if d is not None and not (f.depth_min_m <= d <= f.depth_max_m):
                 return "Depth.depth_m"
         elif isinstance(msg, UsblFix) and msg.beacon_id == self.config.usbl_beacon_id:
-            ship = self._interp(self._ship, msg.t_valid, max_gap_s=30.0)
+            ship = self.ship.position(msg.t_valid, max_gap_s=30.0)
             if ship is not None and math.isfinite(msg.lat_deg) and math.isfinite(msg.lon_deg):
                 dn, de, _ = g.geodetic_to_ned(
-                    msg.lat_deg * _D2R, msg.lon_deg * _D2R, ship[3], ship[1], ship[2], ship[3]
+                    msg.lat_deg * _D2R, msg.lon_deg * _D2R, ship[2], ship[0], ship[1], ship[2]
                 )
                 if math.hypot(dn, de) > f.usbl_max_range_m:
                     return "UsblFix.range"  # further from the ship than sound can carry it
         return None
 
-    def counters(self) -> dict[str, object]:
-        """Everything counted, for the daemon's status and stats lines."""
-        from dataclasses import asdict
-
+    def counters(self) -> dict[str, Any]:
+        """Everything counted, for the daemon's status and stats lines and the replay
+        summary: ``nis`` holds each sensor's mean NIS over its accepted measurements with
+        the value a well-tuned filter gives (its degrees of freedom) and the 95 % interval
+        of that mean."""
         return {
             "filter": asdict(self.fstats),
             "tracker": asdict(self.stats),
             "rollbacks": self.rollbacks,
             "history_steps": len(self._hist.steps) if self._hist is not None else 0,
+            "nis": self.nis_summary(),
+            "attitude": {
+                "source": self._attitude_source or None,
+                "dvl_steps": self.fstats.dvl_attitude_steps,
+            },
         }
+
+    def nis_summary(self) -> dict[str, dict[str, Any]]:
+        """Per sensor: ``n``, ``mean``, ``expected`` and ``ci95`` of the mean NIS."""
+        out: dict[str, dict[str, Any]] = {}
+        for kind, (n, total) in self._nis.items():
+            if not n:
+                continue
+            dof = _DOF[kind]
+            out[kind] = {
+                "n": int(n),
+                "mean": total / n,
+                "expected": float(dof),
+                "ci95": chi2_mean_interval(dof, n),
+            }
+        return out
 
     @property
     def rollbacks(self) -> int:
@@ -248,135 +345,133 @@ class FusionTracker(_TrackerBase):
     def state(self) -> ekf.FilterState | None:
         return self._hist.state if self._hist is not None else None
 
-    # ------------------------------------------------------------------ ship
+    # ------------------------------------------------------------------ ship, GNSS
 
-    def _push(self, buf: deque, item: tuple) -> None:
-        buf.append(item)
-        while buf and item[0] - buf[0][0] > max(self.fusion.history_s, 60.0):
-            buf.popleft()
-
-    def _on_gnss(self, m: GnssFix) -> None:
+    def _on_gnss(self, m: GnssFix) -> list[Solution]:
         if m.geoid_sep_m is not None and math.isfinite(m.geoid_sep_m):
             self._geoid_sep = m.geoid_sep_m
         if m.lat_deg is None or m.lon_deg is None or not m.quality:
-            return
+            return []
+        if m.antenna == "vehicle":
+            return self._fusion_gnss(m) if self.fusion.vehicle_gnss else []
         h = self.geoid_sep_m + (m.alt_msl_m if m.alt_msl_m is not None else 0.0)
-        self._push(self._ship, (m.t_valid, m.lat_deg * _D2R, m.lon_deg * _D2R, h))
+        self.ship.add_position(m.t_valid, m.lat_deg * _D2R, m.lon_deg * _D2R, h)
+        return []
 
-    def _interp(self, buf: deque, t: float, max_gap_s: float = 5.0) -> tuple | None:
-        if not buf:
-            return None
-        ts = [b[0] for b in buf]
-        i = bisect_right(ts, t)
-        if i == 0:
-            return buf[0] if ts[0] - t <= max_gap_s else None
-        if i == len(ts):
-            return buf[-1] if t - ts[-1] <= max_gap_s else None
-        a, b = buf[i - 1], buf[i]
-        u = (t - a[0]) / (b[0] - a[0]) if b[0] > a[0] else 0.0
-        return tuple(a[k] + u * (b[k] - a[k]) for k in range(len(a)))
+    def _fusion_gnss(self, m: GnssFix) -> list[Solution]:
+        """The vehicle's own GNSS: an absolute fix while it is at the surface."""
+        f = self.fusion
+        assert m.lat_deg is not None and m.lon_deg is not None
+        if not (math.isfinite(m.lat_deg) and math.isfinite(m.lon_deg)) or abs(m.lat_deg) > 90:
+            return []
+        depth = self._depth_at(m.t_valid)
+        if depth is None and self._hist is not None:
+            depth = self.geoid_sep_m - self._hist.state.h_m
+        if depth is not None and depth > f.gnss_max_depth_m:
+            self.fstats.gnss_submerged += 1
+            return []
+        if abs(m.t_valid - self._t_gnss) < 0.05:
+            return []  # the same epoch's other sentence (GGA + RMC): one fix
+        self._t_gnss = m.t_valid
+        gst = self._gst
+        if gst is not None and abs(gst.t_valid - m.t_valid) > 0.5:
+            gst = None
+        noise = gnss_noise(f, m, gst)
+        if noise is None:
+            return []
+        t_fix = m.t_valid if f.time_of_validity else m.t_rx
+        lat, lon = self._remove_lever(t_fix, m.lat_deg * _D2R, m.lon_deg * _D2R,
+                                      self.config.vehicle_gnss.lever_arm_m)
+        self.fstats.gnss_fixes += 1
+        record = FixRecord(t_fix, m.t_rx, -1, m.lat_deg, m.lon_deg, noise.sigma_m, math.nan)
+        fix = _Fix("gnss", lat, lon, record, m.t_valid, noise=noise)
+        if self._hist is None:
+            return self._initialise(t_fix, fix, 0.0 if depth is None else depth, None)
+        if not self._hist.add_measurement(t_fix, "gnss", fix):
+            record.accepted, record.reason = False, "too_old"
+        return []
 
-    def _ship_ecef(self, t: float) -> Vec3 | None:
-        s = self._interp(self._ship, t)
-        if s is None:
-            return None
-        return g.geodetic_to_ecef_f(s[1], s[2], s[3])
-
-    def _relative_to_absolute(self, m: UsblRelative) -> UsblFix | None:
-        """$PTSAX (array frame) + ship position and heading at t_valid -> absolute fix."""
-        ship = self._interp(self._ship, m.t_valid)
-        hdg = self._interp(self._ship_heading, m.t_valid)
-        if ship is None or hdg is None:
-            return None
-        lx, ly, _lz = self.fusion.usbl_transducer_lever_m
-        fwd, stbd = lx + m.x_fwd_m, ly + m.y_stbd_m
-        c, s = math.cos(hdg[1]), math.sin(hdg[1])
-        north, east = c * fwd - s * stbd, s * fwd + c * stbd
-        lat, lon, _h = g.ned_to_geodetic(north, east, 0.0, ship[1], ship[2], ship[3])
-        return UsblFix(
-            t_rx=m.t_rx,
-            t_valid=m.t_valid,
-            frame_number=m.frame_number or 0,
-            beacon_id=m.beacon_id,
-            lat_deg=lat * _R2D,
-            lon_deg=lon * _R2D,
-            hydrophone_flags=m.validity_flags,
-            depth_m=m.depth_m,
-            depth_validity=m.depth_validity or 0,
-            sensor_depth_m=m.sensor_depth_m,
-        )
+    def _remove_lever(self, t: float, lat: float, lon: float, arm: Vec3) -> tuple[float, float]:
+        """An antenna's (transponder's) position -> the reference point's, horizontally."""
+        if arm == _ZERO:
+            return lat, lon
+        att = self.attitude_at(t)
+        if att is None:
+            return lat, lon
+        dn, de, _dd = g.mat_vec(att[0], arm)
+        lat1, lon1, _h = g.ned_to_geodetic(-dn, -de, 0.0, lat, lon, 0.0)
+        return lat1, lon1
 
     # ------------------------------------------------------------------ DVL
 
-    def _mechanise(self, m: DvlVelocity, att: _Attitude) -> _Dvl:
-        r, p, hd = self._euler_deg(att)
-        v = m.vel_mps
-        u: Vec3 | None = None
-        if v is not None and math.isfinite(v[0] + v[1] + v[2]) and v != (0.0, 0.0, 0.0):
-            u = self._dvl_ned(m, v, att)
-        return _Dvl(u, r, p, hd, None if u is not None else self.depth_rate(m.t_valid))
-
-    def _on_water_track(self, m: DvlVelocity) -> None:
-        att = self.attitude_at(m.t_valid)
-        if att is None:
+    def _on_ensemble(self, m: DvlEnsemble) -> None:
+        if m.heading_deg is None or m.pitch_deg is None or m.roll_deg is None:
             return
-        d = self._mechanise(m, att)
-        if d.u_ned is not None:
-            self._water = (m.t_valid, d.u_ned)
+        if not math.isfinite(m.heading_deg + m.pitch_deg + m.roll_deg):
+            return
+        self._dvl_euler = (m.t_valid, m.roll_deg, m.pitch_deg, m.heading_deg)
 
-    def _with_water(self, t: float, d: _Dvl) -> _Dvl:
-        """``d`` (bottom track valid or not) with the water track of the same ping: the
-        current's running mean is fed when both are valid; coasting uses the water track
-        when only it is."""
-        w = self._water
-        if w is None or abs(t - w[0]) > 0.5:
-            return d
-        if d.u_ned is not None:
-            st = self._hist.state if self._hist is not None else None
-            sc, b = (st.scale, st.heading_bias_rad) if st is not None else (1.0, 0.0)
-            vb = ekf.correct_velocity(d.u_ned, sc, b)
-            vw = ekf.correct_velocity(w[1], sc, b)
-            c = (vb[0] - vw[0], vb[1] - vw[1])
-            if self._current is None or t - self._t_current > self.fusion.current_tau_s:
-                self._current = c
-            else:
-                a = min(1.0, max(0.0, t - self._t_current) / self.fusion.current_tau_s)
-                cur = self._current
-                self._current = (cur[0] + a * (c[0] - cur[0]), cur[1] + a * (c[1] - cur[1]))
-            self._t_current = t
-            return d
-        f = self.fusion
-        age = t - self._t_current
-        if self._current is not None and age <= 10.0 * f.current_tau_s:
-            # the running mean's own noise, plus the walk of the current since it was fed
-            sigma = math.sqrt(
-                f.water_sigma_mps**2 + f.current_rw_mps_per_sqrt_s**2 * (f.current_tau_s + age)
-            )
-            current0 = self._current
-        else:
-            sigma, current0 = f.current_sigma0_mps, None
-        self.fstats.water_track_steps += 1
-        return replace(d, u_water=w[1], current0=current0, current_sigma_mps=sigma)
+    def _dvl_attitude(self, t: float) -> _Attitude | None:
+        """The DVL's own attitude of the same ping (PD0 variable leader), as the vehicle's."""
+        e = self._dvl_euler
+        if e is None or abs(t - e[0]) > 0.5:
+            return None
+        h = (e[3] + self.fusion.dvl_attitude_heading_offset_deg) * _D2R
+        return (g.euler_to_dcm_t(e[1] * _D2R, e[2] * _D2R, h), _ZERO)
+
+    def _attitude(self, t: float) -> tuple[_Attitude | None, str, float | None]:
+        """Attitude at ``t``, its source and its heading sigma (rad; None = configured)."""
+        att = self.attitude_at(t)
+        if att is not None:
+            hs = self._heading_sigma
+            sigma = hs[1] * _D2R if hs is not None and abs(t - hs[0]) <= 2.0 else None
+            return att, "imu", sigma
+        if self.fusion.dvl_attitude:
+            att = self._dvl_attitude(t)
+            if att is not None:
+                return att, "dvl", self.fusion.dvl_attitude_heading_sigma_deg * _D2R
+        return None, "", None
+
+    def _mechanise(self, m: DvlVelocity, att: _Attitude) -> Vec3 | None:
+        v = m.vel_mps
+        if v is not None and math.isfinite(v[0] + v[1] + v[2]) and v != _ZERO:
+            return self._dvl_ned(m, v, att)
+        return None
 
     def _fusion_dvl(self, m: DvlVelocity) -> list[Solution]:
-        if m.kind == "water" and self.fusion.water_track and self.config.dvl_kind == "bottom":
-            self._on_water_track(m)
+        f = self.fusion
+        if m.kind == "water" and f.water_track and self.config.dvl_kind == "bottom":
+            att_w = self._attitude(m.t_valid)[0]
+            uw = self._mechanise(m, att_w) if att_w is not None else None
+            if uw is not None:
+                self._water = (m.t_valid, uw)
             return []
         if m.kind != self.config.dvl_kind:
             self.stats.dvl_other_kind += 1
             return []
         t = m.t_valid
-        att = self.attitude_at(t)
+        att, src, hs = self._attitude(t)
+        water = self._water if self._water is not None and abs(t - self._water[0]) <= 0.5 else None
+        u: Vec3 | None = None
         if att is None:
             self.stats.dvl_no_attitude += 1
             if self._hist is None:
                 return [self._empty(t, "init")]
-            d = _Dvl(None, None, None, None, self.depth_rate(t))
+            d = _Dvl(ekf.Motion(vz_mps=self.depth_rate(t)), None, None, None)
         else:
-            d = self._mechanise(m, att)
-            if self.fusion.water_track:
-                d = self._with_water(t, d)
-        if d.u_ned is None:
+            r, p, hd = self._euler_deg(att)
+            u = self._mechanise(m, att)
+            motion = ekf.Motion(u_ned=u, heading_sigma_rad=hs)
+            if u is None:
+                uw = water[1] if water is not None and f.water_track else None
+                motion = ekf.Motion(u_water=uw, vz_mps=self.depth_rate(t), heading_sigma_rad=hs)
+                if uw is not None:
+                    self.fstats.water_track_steps += 1
+            d = _Dvl(motion, r, p, hd, src)
+            self._attitude_source = src
+            if src == "dvl":
+                self.fstats.dvl_attitude_steps += 1
+        if u is None:
             self.fstats.dvl_invalid += 1
             self.stats.dvl_invalid += 1
         if self._hist is None:
@@ -387,6 +482,10 @@ class FusionTracker(_TrackerBase):
         if t <= self._hist.steps[0].t:
             return []
         self._hist.add_step(t, d)
+        if u is not None and water is not None and f.water_track:
+            # bottom minus water track of the same ping: the current
+            diff = (u[0] - water[1][0], u[1] - water[1][1], 0.0)
+            self._hist.add_measurement(t, "current", _Scalar(diff))
         self._t_dvl = max(self._t_dvl, t)
         self.stats.dvl_used += 1
         return [self._solution_of(self._hist.state, d)]
@@ -401,17 +500,13 @@ class FusionTracker(_TrackerBase):
         r = p = hd = None
         if att is not None:
             r, p, hd = self._euler_deg(att)
-        d = _Dvl(None, r, p, hd, self.depth_rate(t))
+        d = _Dvl(ekf.Motion(vz_mps=self.depth_rate(t)), r, p, hd, "imu" if att else "")
         h.add_step(t, d)
         self.fstats.dvl_absent_steps += 1
         return [self._solution_of(h.state, d)]
 
     def _propagate(self, s: ekf.FilterState, t: float, d: _Dvl | None) -> ekf.FilterState:
-        if d is None:
-            return ekf.propagate(s, t, None, self._q)
-        return ekf.propagate(
-            s, t, d.u_ned, self._q, d.vz_mps, d.u_water, d.current0, d.current_sigma_mps
-        )
+        return ekf.propagate(s, t, d.motion if d is not None else None, self._q)
 
     # ------------------------------------------------------------------ depth
 
@@ -420,30 +515,38 @@ class FusionTracker(_TrackerBase):
             return
         ref = self._ref_depth(m.t_valid, m.depth_m)
         self._depth = (m.t_valid, ref)
-        self._push_depth(m.t_valid, ref)
+        self._depths.push(m.t_valid, ref)
         if self._hist is not None:
-            h_meas = self.geoid_sep_m - ref
-            self._hist.add_measurement(m.t_valid, "depth", h_meas)
-            self.stats.depth_used += 1
+            self._add_depth(m.t_valid, ref)
 
-    def _push_depth(self, t: float, depth_m: float) -> None:
-        buf = self._depth_hist
-        buf.append((t, depth_m))
-        while buf and t - buf[0][0] > self.fusion.depth_rate_window_s:
-            buf.popleft()
+    def _add_depth(self, t: float, ref_depth_m: float) -> None:
+        assert self._hist is not None
+        self._hist.add_measurement(t, "depth", _Scalar(self.geoid_sep_m - ref_depth_m))
+        self.stats.depth_used += 1
+
+    def _depth_at(self, t: float) -> float | None:
+        """The reference point's depth at ``t``, interpolated in the gauge's history."""
+        v = self._depths.at(t, max_gap_s=min(2.0, self.config.depth_max_age_s))
+        return None if v is None else v[0]
 
     def depth_rate(self, t: float) -> float | None:
         """Depth rate (m/s, + down) from the depth gauge: least squares over the last
         ``depth_rate_window_s``, if the newest sample is recent."""
-        buf = self._depth_hist
-        if len(buf) < 3 or t - buf[-1][0] > 2.0 or buf[-1][0] - buf[0][0] < 0.5:
+        ts, vs = self._depths.samples()
+        if len(ts) < 3 or t - ts[-1] > 2.0:
             return None
-        t0 = buf[0][0]
-        n = len(buf)
-        st = sum(b[0] - t0 for b in buf)
-        sd = sum(b[1] for b in buf)
-        stt = sum((b[0] - t0) ** 2 for b in buf)
-        std = sum((b[0] - t0) * b[1] for b in buf)
+        i = bisect_left(ts, ts[-1] - self.fusion.depth_rate_window_s)
+        n = len(ts) - i
+        if n < 3 or ts[-1] - ts[i] < 0.5:
+            return None
+        t0 = ts[i]
+        st = sd = stt = std = 0.0
+        for k in range(i, len(ts)):
+            x, y = ts[k] - t0, vs[k][0]
+            st += x
+            sd += y
+            stt += x * x
+            std += x * y
         den = n * stt - st * st
         return (n * std - st * sd) / den if den > 0 else None
 
@@ -484,139 +587,245 @@ class FusionTracker(_TrackerBase):
                 )
             )
             return []
-        lat, lon = m.lat_deg * _D2R, m.lon_deg * _D2R
-        arm = c.usbl.lever_arm_m
-        if arm != (0.0, 0.0, 0.0):
-            att = self.attitude_at(t_fix)
-            if att is not None:
-                dn, de, _dd = g.mat_vec(att[0], arm)
-                lat, lon, _h = g.ned_to_geodetic(-dn, -de, 0.0, lat, lon, 0.0)
+        lat, lon = self._remove_lever(t_fix, m.lat_deg * _D2R, m.lon_deg * _D2R,
+                                      c.usbl.lever_arm_m)
         self.fstats.fixes += 1
+        own = m if reported(m) else None
+        if own is not None:
+            self.fstats.fix_sigma_reported += 1
         record = FixRecord(t_fix, m.t_rx, m.beacon_id, m.lat_deg, m.lon_deg, math.nan, math.nan)
-        fix = _Fix(lat, lon, record, self._ship_ecef(t_fix))
+        fix = _Fix("usbl", lat, lon, record, m.t_valid, self._transducer(t_fix), own)
         if self._hist is None:
-            return self._initialise(m, t_fix, fix)
+            depth = m.depth_m if m.depth_m is not None and math.isfinite(m.depth_m) else None
+            return self._initialise(t_fix, fix, depth, m.sigma_depth_m)
         if not self._hist.add_measurement(t_fix, "usbl", fix):
             record.accepted, record.reason = False, "too_old"
             self.fstats.fixes_too_old += 1
         self.fix_log.append(record)
         return []
 
-    def _initialise(self, m: UsblFix, t_fix: float, fix: _Fix) -> list[Solution]:
-        depth: float | None = None
-        if self._depth is not None and abs(self._depth[0] - t_fix) <= self.config.depth_max_age_s:
-            depth = self._depth[1]
-        elif m.depth_m is not None and math.isfinite(m.depth_m):
-            depth = m.depth_m
+    def _transducer(self, t: float) -> Vec3 | None:
+        """The ship's USBL transducer (ECEF) at ``t``: the slant range's other end."""
+        p = self.ship.position(t)
+        if p is None:
+            return None
+        return transducer_ecef(p, self.ship.heading(t), self.fusion.usbl_transducer_lever_m)
+
+    def on_quality(self, q: Any) -> bool:
+        """A fix's quality that follows it ($PTSAQ: ``t_valid``, ``beacon_id`` and
+        :class:`~navd.fusion.fixes.FixUncertainty`): attach it to its fix and, if the
+        fix is already applied, re-apply it (and everything after) with that covariance.
+        False (counted) when no fix of that beacon and time is in the history."""
+        hist = self._hist
+        if q.beacon_id != self.config.usbl_beacon_id:
+            return False
+        if not reported(q):
+            return False
+        if hist is not None:
+            def match(m: Measurement) -> bool:
+                p = m.payload
+                return m.kind == "usbl" and abs(p.t_msg - q.t_valid) < 1e-3
+
+            def attach(m: Measurement) -> None:
+                m.payload.own = q
+
+            if hist.amend(match, attach):
+                self.fstats.qualities_attached += 1
+                return True
+        self.fstats.qualities_unmatched += 1
+        return False
+
+    def _initialise(
+        self, t_fix: float, fix: _Fix, fallback_depth: float | None, sigma_depth: float | None
+    ) -> list[Solution]:
+        """Start the filter on the first absolute fix, at its time of validity, with the
+        gauge's depth at that time (interpolated) or the fix's own (``fallback_depth``);
+        the DVL samples and depths after it, which arrived before it, are applied at once."""
+        f = self.fusion
+        depth = self._depth_at(t_fix)
+        sigma_v = max(3.0 * f.depth_sigma_m, 0.01)
+        if depth is None and fallback_depth is not None:
+            depth = fallback_depth
+            if sigma_depth is not None and math.isfinite(sigma_depth) and sigma_depth > 0:
+                sigma_v = sigma_depth
+            elif fix.kind == "usbl":
+                sigma_v = max(sigma_v, 0.01 * depth)
         if depth is None:
             self.stats.init_waiting_depth += 1
             return []
-        f = self.fusion
         h = self.geoid_sep_m - depth
-        sigma = self._fix_sigma(fix, g.geodetic_to_ecef_f(fix.lat_rad, fix.lon_rad, h))
+        noise = self._fix_noise(fix, g.geodetic_to_ecef_f(fix.lat_rad, fix.lon_rad, h))
         s0 = ekf.make_state(
             t_fix,
             fix.lat_rad,
             fix.lon_rad,
             h,
-            sigma_h_m=sigma,
-            sigma_v_m=f.depth_sigma_m * 3.0,
+            sigma_h_m=noise.cov,
+            sigma_v_m=sigma_v,
             sigma_scale=f.scale_sigma0,
             sigma_bias_rad=f.heading_bias_sigma0_deg * _D2R,
             scale=f.dvl_scale0,
             heading_bias_rad=f.heading_bias0_deg * _D2R,
             sigma_vel_mps=f.coast_vel_sigma0_mps,
+            sigma_drift_radps=f.heading_drift_sigma0_deg_per_h * _D2R / 3600.0,
+            sigma_current_mps=f.current_sigma0_mps,
         )
-        fix.record.accepted, fix.record.reason, fix.record.sigma_m = True, "init", sigma
-        self.fix_log.append(fix.record)
-        self.fstats.fixes_accepted += 1
+        fix.record.accepted, fix.record.reason, fix.record.sigma_m = True, "init", noise.sigma_m
+        if fix.kind == "usbl":
+            self.fix_log.append(fix.record)
+            self.fstats.fixes_accepted += 1
+        else:
+            self.fstats.gnss_accepted += 1
         self._hist = History(
             s0, t_fix, self._propagate, self._apply, f.history_s, on_final=self._on_final
         )
         self._initialised = True
         out: list[Solution] = []
+        later = [(t, v[0]) for t, v in zip(*self._depths.samples(), strict=True) if t > t_fix]
+        k = 0
         for t, d in self._pending_dvl:
             if t > t_fix:
+                while k < len(later) and later[k][0] < t:
+                    self._add_depth(*later[k])
+                    k += 1
                 self._hist.add_step(t, d)
                 self._t_dvl = max(self._t_dvl, t)
                 out = [self._solution_of(self._hist.state, d)]
+        for item in later[k:]:
+            self._add_depth(*item)
         self._pending_dvl.clear()
         return out
 
-    def _fix_sigma(self, fix: _Fix, est_ecef: Vec3) -> float:
-        f = self.fusion
+    def _fix_noise(self, fix: _Fix, est_ecef: Vec3) -> FixNoise:
+        if fix.noise is not None:
+            return fix.noise
         if fix.ship is not None:
             slant = math.dist(fix.ship, est_ecef)
         else:  # no ship position: the depth is a lower bound of the slant range
             slant = max(self.geoid_sep_m - g.ecef_to_geodetic_f(*est_ecef)[2], 0.0)
         fix.record.slant_range_m = slant
-        return f.usbl_sigma_floor_m + f.usbl_sigma_slant_frac * slant
+        return _usbl_noise(self.fusion, slant, fix.own)
 
     # ------------------------------------------------------------------ measurement update
 
     def _apply(self, s: ekf.FilterState, m: Measurement) -> ekf.FilterState:
         """Apply one measurement at its t_valid to the step state ``s`` (``s.t <= t``)."""
-        dt = m.t_valid - s.t
-        v = s.vel_ned_mps or (0.0, 0.0, 0.0)
-        f = self.fusion
         if m.kind == "depth":
-            # compare with the position extrapolated to the measurement's own time
-            h_meas = float(m.payload) + v[2] * dt
-            res = ekf.update_height(s, h_meas, f.depth_sigma_m, f.depth_gate_chi2)
-            if res.accepted:
-                return replace(res.state, depth_rejects=0) if s.depth_rejects else res.state
-            self.fstats.depth_rejected += 1
-            if s.depth_rejects + 1 >= f.depth_reacquire_after:
-                # the gauge has disagreed for too long: the estimate is wrong, not the gauge
-                self.fstats.depth_reacquisitions += 1
-                return ekf.reset_height(s, h_meas, f.depth_sigma_m)
-            return replace(s, depth_rejects=s.depth_rejects + 1)
+            return self._apply_depth(s, m)
+        if m.kind == "current":
+            return self._apply_current(s, m.payload)
+        return self._apply_fix(s, m)
+
+    def _apply_depth(self, s: ekf.FilterState, m: Measurement) -> ekf.FilterState:
+        f = self.fusion
+        rec: _Scalar = m.payload
+        v = s.vel_ned_mps or _ZERO
+        # compare with the position extrapolated to the measurement's own time
+        h_meas = float(rec.value) + v[2] * (m.t_valid - s.t)
+        res = ekf.update_height(s, h_meas, f.depth_sigma_m, f.depth_gate_chi2)
+        rec.nis = res.nis
+        if res.accepted:
+            rec.accepted, rec.reason = True, ""
+            return replace(res.state, depth_rejects=0) if s.depth_rejects else res.state
+        rec.accepted = False
+        if s.depth_rejects + 1 >= f.depth_reacquire_after:
+            # the gauge has disagreed for too long: the estimate is wrong, not the gauge
+            rec.reason = "reacquired"
+            return ekf.reset_height(s, h_meas, f.depth_sigma_m)
+        rec.reason = "gate"
+        return replace(s, depth_rejects=s.depth_rejects + 1)
+
+    def _apply_current(self, s: ekf.FilterState, rec: _Scalar) -> ekf.FilterState:
+        f = self.fusion
+        z = ekf.correct_velocity(rec.value, s.scale, s.heading_bias_rad)
+        sigma = math.hypot(f.dvl_sigma_mps, f.water_sigma_mps)
+        res = ekf.update_current(s, (z[0], z[1]), sigma, f.current_gate_chi2)
+        rec.nis, rec.accepted = res.nis, res.accepted
+        return res.state
+
+    def _apply_fix(self, s: ekf.FilterState, m: Measurement) -> ekf.FilterState:
+        f = self.fusion
         fix: _Fix = m.payload
         rec = fix.record
+        dt = m.t_valid - s.t
+        v = s.vel_ned_mps or _ZERO
         lat, lon, _h = g.ned_to_geodetic(
             -v[0] * dt, -v[1] * dt, 0.0, fix.lat_rad, fix.lon_rad, s.h_m
         )
-        sigma = self._fix_sigma(fix, s.p_ecef)
-        rec.sigma_m = sigma
-        res = ekf.update_position(
-            s, lat, lon, sigma, f.usbl_gate_chi2, huber_k=f.usbl_huber_k or None
-        )
+        noise = self._fix_noise(fix, s.p_ecef)
+        rec.sigma_m = noise.sigma_m
+        gate = f.usbl_gate_chi2 if fix.kind == "usbl" else f.gnss_gate_chi2
+        res = ekf.update_position(s, lat, lon, noise.cov, gate, likelihood=self._lk)
         rec.nis = res.nis
         if res.accepted:
             rec.accepted, rec.reason = True, ""
             return replace(res.state, rejected=(), t_last_fix=m.t_valid)
+        rec.accepted, rec.reason = False, "gate"
+        if fix.kind != "usbl":
+            return s
         # rejected: remember it; a run of mutually consistent rejections re-acquires
         dn, de = res.innovation[0], res.innovation[1]
         recent = tuple(r for r in s.rejected if m.t_valid - r[0] <= f.reacquire_window_s)
         recent = (*recent, (m.t_valid, dn, de))[-f.reacquire_after :]
-        drift = _consistent(recent, sigma) if len(recent) >= f.reacquire_after else None
+        drift = (
+            _consistent(recent, noise.sigma_m) if len(recent) >= f.reacquire_after else None
+        )
         if drift is not None:
             rec.accepted, rec.reason = True, "reacquired"
             coasting = s.coasting_since is not None
             state = ekf.reset_position(
-                s, lat, lon, sigma, drift if coasting else None, f.coast_vel_sigma0_mps
+                s, lat, lon, noise.cov, drift if coasting else None, f.coast_vel_sigma0_mps
             )
             return replace(state, rejected=(), t_last_fix=m.t_valid)
-        rec.accepted, rec.reason = False, "gate"
         return replace(s, rejected=recent)
 
     # ------------------------------------------------------------------ outputs
 
     def _on_final(self, step: Step[ekf.FilterState]) -> None:
+        """A step leaves the history: every decision in it is final, count it once."""
+        st = self.fstats
         for m in step.measurements:
-            if m.kind == "usbl":
+            kind = m.kind
+            if kind in ("usbl", "gnss"):
                 rec = m.payload.record
-                if rec.accepted:
-                    self.fstats.fixes_accepted += 1
+                if kind == "gnss":
+                    if rec.accepted:
+                        st.gnss_accepted += 1
+                    else:
+                        st.gnss_rejected += 1
+                elif rec.accepted:
+                    st.fixes_accepted += 1
                     if rec.reason == "reacquired":
-                        self.fstats.reacquisitions += 1
+                        st.reacquisitions += 1
                 else:
-                    self.fstats.fixes_rejected += 1
+                    st.fixes_rejected += 1
+                if rec.accepted and rec.reason == "" and rec.nis is not None:
+                    self._count_nis(kind, rec.nis)
+            elif kind == "depth":
+                p: _Scalar = m.payload
+                if not p.accepted:
+                    st.depth_rejected += 1
+                    if p.reason == "reacquired":
+                        st.depth_reacquisitions += 1
+                elif p.nis is not None:
+                    self._count_nis(kind, p.nis)
+            elif kind == "current":
+                p = m.payload
+                st.current_updates += 1
+                if not p.accepted:
+                    st.current_rejected += 1
+                elif p.nis is not None:
+                    self._count_nis(kind, p.nis)
         if self.fusion.record_for_smoother:
             self._final.append((step.prior, step.state, step.dvl))
 
+    def _count_nis(self, kind: str, nis: float) -> None:
+        acc = self._nis[kind]
+        acc[0] += 1
+        acc[1] += nis
+
     def _mode(self, s: ekf.FilterState, d: _Dvl | None) -> str:
-        if d is not None and d.u_ned is None:
+        if d is not None and not d.valid:
             return "coasting"
         if s.t_last_fix is not None and s.t - s.t_last_fix <= self.fusion.fused_timeout_s:
             return "fused"
@@ -650,6 +859,11 @@ class FusionTracker(_TrackerBase):
         if self._hist is not None:
             self._hist.flush()
 
+    def final_states(self) -> list[ekf.FilterState]:
+        """The filter's posterior at every final step, each after every measurement of its
+        time arrived (``record_for_smoother``): what rollback re-applies exactly."""
+        return [s for _p, s, _d in self._final]
+
     def smoothed(self) -> list[Solution]:
         """The forward-backward (RTS) track, one solution per DVL step. Needs
         ``record_for_smoother``; call after the last message (it calls :meth:`finish`)."""
@@ -663,6 +877,18 @@ class FusionTracker(_TrackerBase):
             self._solution_of(s, d, "smoothed")
             for s, (_p, _q, d) in zip(states, self._final, strict=True)
         ]
+
+
+def chi2_mean_interval(dof: int, n: float) -> tuple[float, float]:
+    """95 % interval of the mean of ``n`` chi-square(``dof``) samples (Wilson-Hilferty)."""
+    k = dof * n
+    if k <= 0:
+        return (math.nan, math.nan)
+
+    def q(z: float) -> float:
+        return k * (1 - 2 / (9 * k) + z * math.sqrt(2 / (9 * k))) ** 3 / n
+
+    return (q(-1.959964), q(1.959964))
 
 
 def _consistent(

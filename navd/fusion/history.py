@@ -103,6 +103,21 @@ class History(Generic[S]):
         self._recompute_from(k)
         return True
 
+    def amend(
+        self, match: Callable[[Measurement], bool], change: Callable[[Measurement], None]
+    ) -> bool:
+        """Change the newest measurement ``match`` accepts (``change`` edits its payload,
+        e.g. a fix's covariance that arrived after it) and re-run the filter from its step.
+        False when none in the history matches."""
+        for k in range(len(self.steps) - 1, -1, -1):
+            for m in reversed(self.steps[k].measurements):
+                if match(m):
+                    change(m)
+                    self.rollbacks += 1
+                    self._recompute_from(k)
+                    return True
+        return False
+
     def _step_index(self, t: float) -> int:
         """Index of the last step with ``step.t <= t`` (0 if none)."""
         lo, hi = 0, len(self.steps)

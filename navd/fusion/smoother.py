@@ -8,8 +8,9 @@ measurements). The backward pass::
     x_k|N = x_k|k (+) C_k (x_{k+1|N} (-) x_{k+1|k})
     P_k|N = P_k|k + C_k (P_{k+1|N} - P_{k+1|k}) C_k^T
 
-where (+)/(-) add/subtract an error-state vector (NED position at the step, scale, bias)
-to/from a nominal state.
+where (+)/(-) add/subtract an error-state vector (NED position at the step, scale, bias,
+drift, held velocity, current) to/from a nominal state. The pseudo-inverse stands in for
+the inverse: a state configured as exact (zero variance) has no gain.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from navd import geodesy
-from navd.fusion.ekf import IDX_B, IDX_S, FilterState, apply_correction
+from navd.fusion.ekf import IDX_B, IDX_S, N_STATE, FilterState, apply_correction
 
 
 def state_difference(a: FilterState, b: FilterState) -> np.ndarray:
@@ -32,6 +33,7 @@ def state_difference(a: FilterState, b: FilterState) -> np.ndarray:
     dd = r[0][2] * d[0] + r[1][2] * d[1] + r[2][2] * d[2]
     va = a.vel_ned_mps or (0.0, 0.0, 0.0)
     vb = b.vel_ned_mps or (0.0, 0.0, 0.0)
+    ca, cb = a.current_ned_mps, b.current_ned_mps
     return np.array(
         [
             dn,
@@ -39,8 +41,11 @@ def state_difference(a: FilterState, b: FilterState) -> np.ndarray:
             dd,
             a.scale - b.scale,
             a.heading_bias_rad - b.heading_bias_rad,
+            a.heading_drift_radps - b.heading_drift_radps,
             va[0] - vb[0],
             va[1] - vb[1],
+            ca[0] - cb[0],
+            ca[1] - cb[1],
         ],
         dtype=float,
     )
@@ -54,12 +59,13 @@ def rts_smooth(
     if n == 0:
         return []
     out: list[FilterState] = [posteriors[-1]] * n
+    eye = np.eye(N_STATE)
     for k in range(n - 2, -1, -1):
         xf, xp1, xs1 = posteriors[k], priors[k + 1], out[k + 1]
-        F = xp1.F if xp1.F is not None else np.eye(len(xf.P))
+        F = xp1.F if xp1.F is not None else eye
         Pp = xp1.P
         try:
-            C = xf.P @ F.T @ np.linalg.inv(Pp)
+            C = xf.P @ F.T @ np.linalg.pinv(Pp, hermitian=True)
         except np.linalg.LinAlgError:
             out[k] = xf
             continue
