@@ -566,6 +566,8 @@ def test_perfect_switches_every_noise_off() -> None:
         for f in dataclasses.fields(cfg):
             v = getattr(cfg, f.name)
             if any(k in f.name for k in ("noise", "bias", "drift", "random_walk")):
+                if v == [] or (isinstance(v, list) and not all(isinstance(x, float) for x in v)):
+                    continue  # a schedule (noise_schedule: factors of a noise now 0)
                 assert v == 0.0 or v == [0.0, 0.0, 0.0], (name, f.name)
         if hasattr(cfg, "scale_factor"):
             assert cfg.scale_factor == 1.0
@@ -573,3 +575,25 @@ def test_perfect_switches_every_noise_off() -> None:
     assert scn.sensors["usbl"].dropout_fraction == 0.0
     assert scn.sensors["dvl"].lock_loss == [[700.0, 790.0]]  # a schedule, not a noise
     assert math.isclose(scn.sensors["dvl"].current_mps[0], 0.12)  # physics, not noise
+
+
+def test_usbl_noise_schedule_scales_the_noise_of_its_stretch(demo_truth: Any) -> None:
+    cfg = S.UsblConfig(interval_s=1.0, noise_fraction=0.0, noise_floor_m=1.0,
+                       noise_schedule=[S.NoiseStretch(50.0, 100.0, 5.0)])
+    plain = S.simulate_usbl(demo_truth, S.UsblConfig(interval_s=1.0, noise_fraction=0.0,
+                                                     noise_floor_m=1.0),
+                            np.random.default_rng(7))
+    out = S.simulate_usbl(demo_truth, cfg, np.random.default_rng(7))
+    rows, base = out.tables["usbl_fixes"], plain.tables["usbl_fixes"]
+    t0 = demo_truth.t0_unix
+    for r, b in zip(rows, base, strict=True):
+        inside = 50.0 <= r["t_valid_unix"] - t0 <= 100.0
+        k = 5.0 if inside else 1.0
+        assert r["sigma_h_m"] == pytest.approx(k * b["sigma_h_m"], abs=1e-4)
+        assert r["error_n_m"] == pytest.approx(k * b["error_n_m"], abs=1e-3)  # same draws
+    assert out.info["noise_schedule"] == [[50.0, 100.0, 5.0]]
+    bad = "name: x\nstart_utc: '2024-01-01T00:00:00Z'\norigin: {lat_deg: 0, lon_deg: 0}\n"
+    bad += "legs: [{duration_s: 10}]\nsensors: {usbl: {noise_schedule: [{from_s: 5, "
+    bad += "until_s: 1, factor: 2}]}}\n"
+    with pytest.raises(ConfigError, match="noise_schedule"):
+        parse_scenario(bad)

@@ -347,6 +347,10 @@ def _check_sensor(ctx: _Ctx, key: str, cfg: Any, truth_rate: float) -> None:
     for name in ("outlier_fraction", "dropout_fraction"):
         if hasattr(cfg, name) and getattr(cfg, name) > 1:
             raise ctx.err(f"{key}.{name}", "is a fraction in 0..1")
+    for i, st in enumerate(getattr(cfg, "noise_schedule", [])):
+        if st.from_s > st.until_s or not st.factor > 0:
+            raise ctx.err(f"{key}.noise_schedule[{i}]",
+                          "expected from_s <= until_s and a factor > 0")
     if hasattr(cfg, "interval_s"):
         _positive(ctx, f"{key}.interval_s", cfg.interval_s)
     if hasattr(cfg, "sound_speed_mps"):
@@ -487,7 +491,8 @@ def perfect(scn: Scenario) -> Scenario:
                 if re.search(pattern, f.name):
                     old = getattr(cfg, f.name)
                     if isinstance(old, list):
-                        changes[f.name] = [value] * len(old)
+                        if all(isinstance(v, (int, float)) for v in old):  # a vector
+                            changes[f.name] = [value] * len(old)
                     elif isinstance(old, (int, float)) and not isinstance(old, bool):
                         changes[f.name] = value
                     break

@@ -197,6 +197,16 @@ class GpsConfig:
 
 
 @dataclass
+class NoiseStretch:
+    """A stretch of the dive where the USBL's noise is ``factor`` times its model (ship
+    noise, multipath, a thermocline): fixes valid in ``[from_s, until_s]`` (s from the start)."""
+
+    from_s: float
+    until_s: float
+    factor: float
+
+
+@dataclass
 class UsblConfig:
     """iXblue Posidonia USBL ($PTSAG). A reply every ``interval_s`` from ``start_s`` while
     ``active_from_s <= t <= active_until_s`` (None = to the end). The fix's UTC time is the
@@ -205,7 +215,9 @@ class UsblConfig:
     per axis ``hypot(noise_floor_m, noise_fraction * slant_range)``; a fraction
     ``outlier_fraction`` of the fixes is displaced by ``outlier_min_m..outlier_max_m`` in a
     random direction; a fraction ``dropout_fraction`` (and every reply inside a
-    ``dropouts`` interval) is lost. ``ship_lines`` adds the ship's own $PTSAG (beacon 0)."""
+    ``dropouts`` interval) is lost. ``noise_schedule``: stretches where the noise (horizontal
+    and depth) is multiplied by a factor (:class:`NoiseStretch`; the fix's true sigma in
+    usbl-truth.csv includes it). ``ship_lines`` adds the ship's own $PTSAG (beacon 0)."""
 
     enabled: bool = True
     port: str = "usbl"
@@ -227,6 +239,7 @@ class UsblConfig:
     outlier_max_m: float = 60.0
     dropout_fraction: float = 0.0
     dropouts: list[list[float]] = field(default_factory=list)
+    noise_schedule: list[NoiseStretch] = field(default_factory=list)
     beacon_id: int = 1
     transponder_lever_arm_m: list[float] = field(default_factory=lambda: [0.0, 0.0, -0.8])
     ship_transducer_lever_arm_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 6.0])
@@ -676,6 +689,10 @@ def simulate_usbl(truth: Truth, cfg: UsblConfig, rng: np.random.Generator) -> Se
     rng_m = slant_range(truth, idx, tp, sx) if n else np.zeros(0)
     sigma_h = np.hypot(cfg.noise_floor_m, cfg.noise_fraction * rng_m)
     sigma_v = np.hypot(cfg.depth_noise_floor_m, cfg.depth_noise_fraction * rng_m)
+    for st in cfg.noise_schedule:
+        inside = (t >= st.from_s) & (t <= st.until_s)
+        sigma_h = np.where(inside, sigma_h * st.factor, sigma_h)
+        sigma_v = np.where(inside, sigma_v * st.factor, sigma_v)
     err = np.stack((z[keep, 0] * sigma_h, z[keep, 1] * sigma_h, z[keep, 2] * sigma_v), axis=-1)
     err[outlier, 0] += out_mag[keep][outlier] * np.cos(out_dir[keep][outlier])
     err[outlier, 1] += out_mag[keep][outlier] * np.sin(out_dir[keep][outlier])
@@ -723,6 +740,8 @@ def simulate_usbl(truth: Truth, cfg: UsblConfig, rng: np.random.Generator) -> Se
         "noise_fraction": cfg.noise_fraction, "noise_floor_m": cfg.noise_floor_m,
         "outlier_fraction": cfg.outlier_fraction, "sound_speed_mps": cfg.sound_speed_mps,
         "processing_s": cfg.processing_s, "latency_s": cfg.latency_s,
+        **({"noise_schedule": [[st.from_s, st.until_s, st.factor] for st in cfg.noise_schedule]}
+           if cfg.noise_schedule else {}),
         "clock_offset_s": cfg.clock_offset_s, "beacon_id": cfg.beacon_id,
         "transponder_lever_arm_m": list(cfg.transponder_lever_arm_m),
         "ship_transducer_lever_arm_m": list(cfg.ship_transducer_lever_arm_m),
