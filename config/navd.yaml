@@ -167,6 +167,7 @@ filter:
   usbl_outlier_prob: 0.03        # mixture: prior probability of an outlier
   usbl_outlier_sigma_m: 50.0     # mixture: an outlier's spread per axis
   usbl_huber_k: 2.5              # huber: fixes beyond 2.5 sigma down-weighted; 0 = off
+  init_confirm: true             # start on a fix once a later one agrees with it (not on an outlier)
   reacquire_after: 5             # this many consistent rejected fixes -> reset on the fixes
   reacquire_window_s: 120.0
   depth_sigma_m: 0.05

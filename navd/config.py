@@ -306,6 +306,9 @@ class FusionConfig:
     """Mixture: the spread of an outlier per axis (m)."""
     usbl_huber_k: float = 2.5
     """Huber: fixes beyond this many sigma are down-weighted (weight k/d); 0 = off."""
+    init_confirm: bool = True
+    """Start on a fix only once a later one agrees with it (given the DVL's motion between
+    them): a first fix that is an outlier does not start the filter 20-100 m off."""
     reacquire_after: int = 5
     """Consecutive rejected fixes, mutually consistent, after which the filter re-acquires."""
     reacquire_window_s: float = 120.0

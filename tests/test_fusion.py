@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -342,7 +343,7 @@ def test_ship_heading_and_longitude_interpolate_across_north_and_the_antimeridia
     from drivers.messages import Heading, UsblRelative
 
     lat0 = math.radians(10.0)
-    ft = FusionTracker(TrackerConfig(usbl_beacon_id=1), FusionConfig())
+    ft = FusionTracker(TrackerConfig(usbl_beacon_id=1), FusionConfig(init_confirm=False))
     # the ship sits on the antimeridian, its heading swinging across north, GGA and HDT
     # once a second; the fix at t + 0.5 s lies between two of each
     for k in range(4):
@@ -411,3 +412,22 @@ def test_the_current_is_a_state_the_smoother_carries_back_into_the_descent() -> 
         return math.sqrt(sum(x * x for x in e) / len(e))
 
     assert rms(sm) < 0.5 * rms(sols)
+
+
+def test_a_first_fix_that_is_an_outlier_does_not_start_the_filter() -> None:
+    """The filter starts on a fix once a later one agrees with it (the DVL's motion between
+    them taken out): started on a 40 m outlier it stayed 40 m off until 5 consistent
+    rejections re-acquired, 20 s and more of a wrong position."""
+    msgs = stream(duration_s=120.0)
+    first = next(i for i, m in enumerate(msgs) if isinstance(m, UsblFix))
+    m = msgs[first]
+    assert isinstance(m, UsblFix)
+    la, lo, _ = g.ned_to_geodetic(40.0, 0.0, 0.0, math.radians(m.lat_deg),
+                                  math.radians(m.lon_deg), -500.0)
+    msgs[first] = replace(m, lat_deg=math.degrees(la), lon_deg=math.degrees(lo))
+    ft, sols = run(msgs)
+    assert max(horiz_error(s) for s in sols if s.lat_deg is not None) < 10.0  # 3 m fixes
+    assert ft.fix_log[0].reason == "init" and ft.fix_log[0].t_valid == T0 + 4.0
+    assert ft.fix_log[1].reason == "unconfirmed" and ft.fstats.fixes_unconfirmed == 1
+    _, blind = run(msgs, init_confirm=False)
+    assert max(horiz_error(s) for s in blind if s.lat_deg is not None) > 35.0

@@ -70,3 +70,17 @@ def test_horizon_bounds_memory_and_refuses_old() -> None:
     assert h.refused_too_old == 1
     h.flush()
     assert [s.t for s in finals] == [float(i) for i in range(0, 101)]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.randoms(use_true_random=False), st.integers(2, 30))
+def test_a_fix_arriving_before_its_step_lands_in_it(rnd: random.Random, n: int) -> None:
+    """A measurement valid at or after the newest step's time, arriving before the DVL
+    sample of its time, is applied where it would have been had it come later."""
+    dvl = [("dvl", float(i), rnd.uniform(-2, 2)) for i in range(1, n)]
+    fixes = [("fix", rnd.uniform(0.01, n - 1.01), rnd.uniform(-5, 5)) for _ in range(n // 3)]
+    late = dvl + fixes  # every fix after every DVL sample
+    early = sorted(dvl + fixes, key=lambda e: (e[1], e[0] == "dvl"))  # fixes first on ties
+    early_by_far = sorted(dvl + fixes, key=lambda e: (e[1] - (1.5 if e[0] == "fix" else 0)))
+    a, b, c = run(late), run(early), run(early_by_far)
+    assert a.state == b.state == c.state

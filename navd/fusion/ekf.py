@@ -34,7 +34,8 @@ for the Cramér-Rao bound.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -112,6 +113,18 @@ class FilterState:
     rejected: tuple[tuple[float, float, float], ...] = ()  # recent rejected fixes (t, dN, dE)
     depth_rejects: int = 0  # consecutive rejected depth measurements
     t_last_fix: float | None = None  # t_valid of the last accepted absolute fix
+    fixes_since_start: int = 0  # absolute fixes accepted after the one the filter began on
+
+
+def replace(state: FilterState, **changes: Any) -> FilterState:
+    """``dataclasses.replace`` for a :class:`FilterState` without re-running its
+    ``__init__`` (the filter makes one per measurement, and again in every rollback: the
+    generic one cost a tenth of the filter's time)."""
+    new = object.__new__(FilterState)
+    d = dict(state.__dict__)
+    d.update(changes)
+    object.__setattr__(new, "__dict__", d)
+    return new
 
 
 def make_state(
@@ -453,7 +466,7 @@ def update_height(
         return UpdateResult(state, nis if math.isfinite(nis) else math.inf, False, (y,))
     K = pht / S
     # (I - K H) P (I - K H)^T + K R K^T with the optimal gain = P - P H^T H P / S
-    P_new = P - np.outer(pht, K)
+    P_new = P - pht[:, None] * K[None, :]
     return UpdateResult(apply_correction(state, K * y, P_new), nis, True, (y,))
 
 

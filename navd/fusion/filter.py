@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from collections import deque
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,7 @@ from drivers.messages import (
 from navd import geodesy as g
 from navd.config import FusionConfig
 from navd.fusion import ekf
+from navd.fusion.ekf import replace
 from navd.fusion.fixes import FixNoise, FixUncertainty, gnss_noise, reported, transducer_ecef
 from navd.fusion.fixes import usbl_noise as _usbl_noise
 from navd.fusion.history import History, Measurement, Step
@@ -134,6 +135,16 @@ class _Fix:
     noise: FixNoise | None = None  # GNSS: fixed at decoding
 
 
+@dataclass(frozen=True, slots=True)
+class _Candidate:
+    """A fix before the start, waiting for a later one to confirm it."""
+
+    t: float
+    fix: _Fix
+    depth: float | None
+    sigma_depth: float | None
+
+
 @dataclass(slots=True)
 class _Scalar:
     """A depth (height) or current measurement and the decision on it."""
@@ -154,6 +165,7 @@ class FusionStats:
     reacquisitions: int = 0
     fixes_too_old: int = 0
     fixes_clock: int = 0
+    fixes_unconfirmed: int = 0
     fix_sigma_reported: int = 0
     qualities_attached: int = 0
     qualities_unmatched: int = 0
@@ -203,6 +215,7 @@ class FusionTracker(_TrackerBase):
         self._dvl_euler: tuple[float, float, float, float] | None = None  # t, r, p, h (deg)
         self._gst: GnssErrorStats | None = None  # the vehicle GNSS's newest GST
         self._t_gnss = -math.inf  # t_valid of the last vehicle GNSS fix fused
+        self._candidates: list[_Candidate] = []  # fixes before the start, unconfirmed
         self._nis: dict[str, list[float]] = {k: [0, 0.0] for k in _DOF}
         self._attitude_source = ""
         self.targets: dict[int, FixRecord] = {}
@@ -597,12 +610,77 @@ class FusionTracker(_TrackerBase):
         fix = _Fix("usbl", lat, lon, record, m.t_valid, self._transducer(t_fix), own)
         if self._hist is None:
             depth = m.depth_m if m.depth_m is not None and math.isfinite(m.depth_m) else None
-            return self._initialise(t_fix, fix, depth, m.sigma_depth_m)
+            if not self.fusion.init_confirm:
+                return self._initialise(t_fix, fix, depth, m.sigma_depth_m)
+            return self._candidate(_Candidate(t_fix, fix, depth, m.sigma_depth_m))
         if not self._hist.add_measurement(t_fix, "usbl", fix):
             record.accepted, record.reason = False, "too_old"
             self.fstats.fixes_too_old += 1
         self.fix_log.append(record)
         return []
+
+    def _candidate(self, new: _Candidate) -> list[Solution]:
+        """Before the start: the filter starts on the earliest recent fix a later one agrees
+        with (given the DVL's motion between them); then applies the later ones."""
+        keep = self.config.init_buffer_s - 1.0
+        cands = []
+        for c in self._candidates:
+            if new.t - c.t <= keep:
+                cands.append(c)
+            else:
+                self._unconfirmed(c)
+        for i, c in enumerate(cands):
+            if not self._agree(c, new):
+                continue
+            out = self._initialise(c.t, c.fix, c.depth, c.sigma_depth)
+            if self._hist is None:  # waiting for a depth: keep waiting with both
+                break
+            for old in cands[:i]:
+                self._unconfirmed(old)
+            self._candidates = []
+            for later in (*cands[i + 1 :], new):
+                self._hist.add_measurement(later.t, "usbl", later.fix)
+                self.fix_log.append(later.fix.record)
+            return out
+        self._candidates = [*cands, new][-3:]
+        return []
+
+    def _unconfirmed(self, c: _Candidate) -> None:
+        c.fix.record.accepted, c.fix.record.reason = False, "unconfirmed"
+        self.fix_log.append(c.fix.record)
+        self.fstats.fixes_unconfirmed += 1
+
+    def _agree(self, a: _Candidate, b: _Candidate) -> bool:
+        """Does fix ``b`` agree with the earlier ``a``: their offset against the motion the
+        buffered DVL samples give between them, within the fixes' gate."""
+        f = self.fusion
+        dn, de, _ = g.geodetic_to_ned(
+            b.fix.lat_rad, b.fix.lon_rad, 0.0, a.fix.lat_rad, a.fix.lon_rad, 0.0
+        )
+        pn = pe = var = 0.0
+        t = a.t
+        steps = [(ts, d) for ts, d in self._pending_dvl if a.t < ts <= b.t]
+        for ts, d in steps:
+            u = d.motion.u_ned or d.motion.u_water
+            dt = ts - t
+            if u is None:
+                var += (f.coast_vel_sigma0_mps * dt) ** 2
+            else:
+                pn, pe = pn + u[0] * dt, pe + u[1] * dt
+                if d.motion.u_ned is None:  # water track: the current is not known yet
+                    var += (f.current_sigma0_mps * dt) ** 2
+            t = ts
+        if b.t > t:
+            var += (f.coast_vel_sigma0_mps * (b.t - t)) ** 2
+        # the DVL's scale factor and the heading's bias are not known yet either
+        span2 = pn * pn + pe * pe
+        var += span2 * (f.scale_sigma0**2 + (f.heading_bias_sigma0_deg * _D2R) ** 2)
+        h = self.geoid_sep_m - (a.depth if a.depth is not None else 0.0)
+        ca = self._fix_noise(a.fix, g.geodetic_to_ecef_f(a.fix.lat_rad, a.fix.lon_rad, h))
+        cb = self._fix_noise(b.fix, g.geodetic_to_ecef_f(b.fix.lat_rad, b.fix.lon_rad, h))
+        S = ca.cov + cb.cov + np.eye(2) * (var + ekf.MIN_VARIANCE)
+        y = np.array([dn - pn, de - pe])
+        return float(y @ np.linalg.solve(S, y)) <= f.usbl_gate_chi2
 
     def _transducer(self, t: float) -> Vec3 | None:
         """The ship's USBL transducer (ECEF) at ``t``: the slant range's other end."""
@@ -759,24 +837,27 @@ class FusionTracker(_TrackerBase):
         rec.nis = res.nis
         if res.accepted:
             rec.accepted, rec.reason = True, ""
-            return replace(res.state, rejected=(), t_last_fix=m.t_valid)
+            return replace(res.state, rejected=(), t_last_fix=m.t_valid,
+                           fixes_since_start=s.fixes_since_start + 1)
         rec.accepted, rec.reason = False, "gate"
         if fix.kind != "usbl":
             return s
-        # rejected: remember it; a run of mutually consistent rejections re-acquires
+        # rejected: remember it; a run of mutually consistent rejections re-acquires. Before
+        # any fix agreed with the one the filter began on, that one may be the outlier: two
+        # rejected fixes that agree with each other are enough
         dn, de = res.innovation[0], res.innovation[1]
+        need = f.reacquire_after if s.fixes_since_start else min(2, f.reacquire_after)
         recent = tuple(r for r in s.rejected if m.t_valid - r[0] <= f.reacquire_window_s)
         recent = (*recent, (m.t_valid, dn, de))[-f.reacquire_after :]
-        drift = (
-            _consistent(recent, noise.sigma_m) if len(recent) >= f.reacquire_after else None
-        )
+        drift = _consistent(recent[-need:], noise.sigma_m) if len(recent) >= need else None
         if drift is not None:
             rec.accepted, rec.reason = True, "reacquired"
             coasting = s.coasting_since is not None
             state = ekf.reset_position(
-                s, lat, lon, noise.cov, drift if coasting else None, f.coast_vel_sigma0_mps
+                s, lat, lon, noise.cov, drift if coasting and len(recent) > 2 else None,
+                f.coast_vel_sigma0_mps,
             )
-            return replace(state, rejected=(), t_last_fix=m.t_valid)
+            return replace(state, rejected=(), t_last_fix=m.t_valid, fixes_since_start=1)
         return replace(s, rejected=recent)
 
     # ------------------------------------------------------------------ outputs
@@ -904,7 +985,8 @@ def _consistent(
     t = arr[:, 0] - arr[:, 0].mean()
     y = arr[:, 1:3]
     tt = float(t @ t)
-    slope = (t @ (y - y.mean(axis=0))) / tt if tt > 0.0 else np.zeros(2)
+    # two points fit any line: with two, they must agree on a constant offset
+    slope = (t @ (y - y.mean(axis=0))) / tt if tt > 0.0 and len(arr) > 2 else np.zeros(2)
     fit = y.mean(axis=0) + np.outer(t, slope)
     worst = float(np.sqrt(((y - fit) ** 2).sum(axis=1).max()))
     if worst <= 3.0 * sigma_m * math.sqrt(2.0) and float(np.hypot(*y[-1])) > 3.0 * sigma_m:

@@ -77,14 +77,28 @@ class History(Generic[S]):
         return self.steps[-1].t
 
     def add_step(self, t: float, dvl: Any) -> S:
-        """Propagate to a new DVL sample at ``t``; an out-of-order one is inserted."""
+        """Propagate to a new DVL sample at ``t``; an out-of-order one is inserted. A
+        measurement that arrived before it but is valid at or after ``t`` (the depth
+        gauge's sample of the same instant, a fix arriving faster than the DVL) moves into
+        the new step: where a measurement is applied never depends on the arrival order."""
         last = self.steps[-1]
         if t < last.t:
             return self._insert_step(t, dvl)
+        moved = [m for m in last.measurements if m.t_valid >= t]
+        if moved:
+            last.measurements = [m for m in last.measurements if m.t_valid < t]
+            state = last.prior
+            for m in last.measurements:
+                state = self._apply(state, m)
+            last.state = state
+            self.replayed_steps += 1
         prior = self._propagate(last.state, t, dvl)
-        self.steps.append(Step(t, dvl, prior, [], prior))
+        state = prior
+        for m in moved:
+            state = self._apply(state, m)
+        self.steps.append(Step(t, dvl, prior, moved, state))
         self._trim()
-        return prior
+        return state
 
     def add_measurement(self, t_valid: float, kind: str, payload: Any) -> bool:
         """Apply a measurement at its time of validity. False if older than the horizon."""

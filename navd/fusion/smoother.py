@@ -10,7 +10,7 @@ measurements). The backward pass::
 
 where (+)/(-) add/subtract an error-state vector (NED position at the step, scale, bias,
 drift, held velocity, current) to/from a nominal state. The pseudo-inverse stands in for
-the inverse: a state configured as exact (zero variance) has no gain.
+the inverse when the prior covariance is singular (a state configured as exact).
 """
 
 from __future__ import annotations
@@ -64,11 +64,10 @@ def rts_smooth(
         xf, xp1, xs1 = posteriors[k], priors[k + 1], out[k + 1]
         F = xp1.F if xp1.F is not None else eye
         Pp = xp1.P
-        try:
+        try:  # C = P_k|k F' P_k+1|k^-1, from P_k+1|k C' = F P_k|k (symmetric)
+            C = np.linalg.solve(Pp, F @ xf.P).T
+        except np.linalg.LinAlgError:  # a state configured as exact: no gain for it
             C = xf.P @ F.T @ np.linalg.pinv(Pp, hermitian=True)
-        except np.linalg.LinAlgError:
-            out[k] = xf
-            continue
         dx = C @ state_difference(xs1, xp1)
         P = xf.P + C @ (xs1.P - Pp) @ C.T
         out[k] = apply_correction(xf, dx, P)
