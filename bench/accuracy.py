@@ -205,6 +205,17 @@ def true_noise(scn: sim.Scenario) -> dict[str, Any]:
     return kw
 
 
+def fusion_config(info: dict[str, Any], **kw: Any) -> FusionConfig:
+    """Issue 4's tuning: the USBL's true noise model (sim-info.yaml), the rest the
+    defaults (what tests/test_simulate_dvl.py compares DVLs with)."""
+    u = info["sensors"]["usbl"]
+    return FusionConfig(
+        usbl_sigma_floor_m=float(u.get("noise_floor_m", 1.0)),
+        usbl_sigma_slant_frac=float(u.get("noise_fraction", 0.005)),
+        **kw,
+    )
+
+
 def run_tracker(tr: Any, msgs: Sequence[Any]) -> list[Solution]:
     out: list[Solution] = []
     for m in msgs:

@@ -45,6 +45,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from navd.capture import CaptureReader, read_manifest, recording_bytes  # noqa: E402
+from navd.outputs.json import status_reports  # noqa: E402
 from tests.e2e import rig as e2e  # noqa: E402
 
 Rig = e2e.Rig
@@ -68,34 +69,6 @@ def stop_quietly(rig: Any) -> None:
             rig.proc.wait(timeout=5)
 
 
-def start(
-    rig: Any, extra_env: dict[str, str] | None = None, watchdog_usec: int = 1_000_000
-) -> None:
-    """``Rig.start`` with extra environment variables (LD_PRELOAD for libfaketime)."""
-    if not extra_env:
-        rig.start(watchdog_usec=watchdog_usec)
-        return
-    env = {
-        **os.environ,
-        "NOTIFY_SOCKET": str(rig.notify.path),
-        "WATCHDOG_USEC": str(watchdog_usec),
-        "PYTHONUNBUFFERED": "1",
-        **extra_env,
-    }
-    env.pop("WATCHDOG_PID", None)
-    env.pop("JOURNAL_STREAM", None)
-    rig.log_path = rig.tmp / "daemon.log"
-    rig.clock_offset_ns = None
-    with open(rig.log_path, "wb") as log:
-        rig.proc = subprocess.Popen(
-            [e2e.PYTHON, "-m", "navd", "run", "-c", str(rig.config)],
-            cwd=ROOT,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
-
-
 def log_events(text: str) -> list[dict[str, Any]]:
     """The daemon's JSON log lines (``<N>{...}``, journald priority prefix)."""
     out = []
@@ -107,8 +80,11 @@ def log_events(text: str) -> list[dict[str, Any]]:
 
 
 def docs(rig: Any, kind: str | None = None) -> list[tuple[float, dict[str, Any]]]:
-    """``(t_arrival monotonic, document)`` of every JSON datagram received so far."""
+    """``(t_arrival monotonic, document)`` of every JSON datagram received so far; for
+    ``kind="status"`` the whole status reports (their parts put together)."""
     out = [(t, json.loads(d)) for t, d in rig.json.got]
+    if kind == "status":
+        return status_reports(out)
     return [(t, d) for t, d in out if kind is None or d["type"] == kind]
 
 
@@ -126,9 +102,8 @@ def latest_status(rig: Any, timeout_s: float = 2.0) -> dict[str, Any]:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         rig.feed(0.1)
-        for _t, d in docs_since(rig, n):
-            if d["type"] == "status":
-                return d
+        for _t, d in status_reports(docs_since(rig, n)):
+            return d
     raise AssertionError(f"no status datagram in {timeout_s} s;\n{rig.log_text()}")
 
 
@@ -187,7 +162,7 @@ def unplug(
     datagram's ``counters.tasks``, threads: ``/proc/<pid>/task``; before the first unplug
     and after the last (all ports open both times). ``remove_link``: the symlink vanishes
     while unplugged (as /dev/serial/by-id/... does), instead of dangling."""
-    start(rig)
+    rig.start()
     rig.wait_notify("READY=1", timeout_s=10)
     rig.feed(2.5)
     assert rig.proc is not None
@@ -265,7 +240,7 @@ def silence(rig: Any, phases: list[tuple[str, float, frozenset[str]]]) -> dict[s
     """Run the daemon through ``phases`` = ``[(label, seconds, silent ports)]`` and collect
     the solution and status datagrams, the STATUS lines and the phase boundaries (wall
     time, the time base of ``t_valid``)."""
-    start(rig)
+    rig.start()
     rig.wait_notify("READY=1", timeout_s=10)
     rig.now()
     assert rig.clock_offset_ns is not None, "the daemon did not log its clock offset"
@@ -417,7 +392,7 @@ def clock_step(
     offsets (proof that the step reached the daemon) and the capture stamps."""
     stamp = rig.tmp / "navd.faketime"
     stamp.write_text("+0\n")
-    start(rig, faketime_env(lib, stamp))
+    rig.start(extra_env=faketime_env(lib, stamp))
     rig.wait_notify("READY=1", timeout_s=10)
     mono_to_wall = time.time() - time.monotonic()
     t_feed0 = time.monotonic()
@@ -507,7 +482,7 @@ def kill9(
         rig.config = e2e.write_config(
             rig.tmp, {k: p.link for k, p in rig.ports.items()}, rig.nmea.port, rig.json.port, cap
         )
-        start(rig, watchdog_usec=0)
+        rig.start(watchdog_usec=0)
         rig.wait_notify("READY=1", timeout_s=10)
         rig.notify.got.clear()
         t_kill_at = rng.uniform(min_s, max_s)
@@ -609,7 +584,7 @@ def disk_full(
     failure be reported (log, STATUS, status datagram)."""
     with small_tmpfs(rig.capture_dir):
         fill(rig.capture_dir, 0 if prefilled else leave_bytes)
-        start(rig)
+        rig.start()
         rig.wait_notify("READY=1", timeout_s=10)
         t_fail: list[float] = []
 

@@ -3,8 +3,8 @@
 ::
 
     (port, bytes, t_rx) --decode--> [message] --track--> [Solution] --format--> [(target, bytes)]
-                           |                      |                     |
-                        on_error              on_message            on_solution   (listeners)
+                           |            |                                |
+                        on_error    on_messages                     on_solution   (listeners)
 
 Everything here is a pure function of the sequence of ``(port, data, t_rx)`` chunks it is
 fed (and of the port events it is told about): no clock, no socket, no sleep. What the
@@ -33,7 +33,7 @@ import drivers
 from drivers.base import Decoder
 from drivers.messages import Message
 from navd.config import Config
-from navd.health import HealthMonitor
+from navd.health import HealthMonitor, refusals
 from navd.outputs import Formatter, RateLimiter, build_formatter
 from navd.solution import Solution
 from navd.tracker import Tracker, TrackerConfig
@@ -58,8 +58,9 @@ class Listener:
     """Receives what the pipeline produces; override the hooks you need (the others cost
     nothing: the pipeline calls only overridden ones)."""
 
-    def on_message(self, port: str, msg: Message) -> None:
-        """A decoded message, just before the tracker gets it."""
+    def on_messages(self, port: str, t_rx: float, msgs: list[Message]) -> None:
+        """The messages the chunk read from ``port`` at ``t_rx`` completed (in order,
+        before the tracker gets them; one call per chunk, not per message)."""
 
     def on_solution(self, sol: Solution, outputs: list[tuple[str, bytes]]) -> None:
         """A solution and the ``(target name, bytes)`` formatted for it (targets whose rate
@@ -179,7 +180,7 @@ class Pipeline:
 
     def _rehook(self) -> None:
         ls = self.listeners
-        self._on_message = _hooks(ls, "on_message")
+        self._on_messages = _hooks(ls, "on_messages")
         self._on_solution = _hooks(ls, "on_solution")
         self._on_source_event = _hooks(ls, "on_source_event")
         self._on_error = _hooks(ls, "on_error")
@@ -198,6 +199,12 @@ class Pipeline:
         msgs = dec.feed(data, t_rx)
         if msgs:
             s.on_messages(len(msgs), t_rx)
+            m = msgs[-1]  # the newest message: how far its sensor's clock is from ours
+            skew = m.t_valid - m.t_rx
+            if abs(skew + dec.latency_s) > 1e-6:
+                s.clock_skew_s = skew
+            for hook in self._on_messages:
+                hook(port, t_rx, msgs)
         if self._on_error:
             st = dec.stats
             errs = st.checksum_errors + st.length_errors + st.parse_errors
@@ -211,8 +218,6 @@ class Pipeline:
         """One message (in arrival order) -> the solutions it produces, each formatted for
         the outputs and handed to the listeners."""
         self.messages_tracked += 1
-        for hook in self._on_message:
-            hook(port, msg)
         sols = self.tracker.on_message(msg)
         if sols:
             self.solutions += len(sols)
@@ -226,9 +231,12 @@ class Pipeline:
 
     def feed(self, port: str, data: bytes, t_rx: float) -> list[Solution]:
         """:meth:`decode` then :meth:`track` every message: the whole loop, in process."""
+        msgs = self.decode(port, data, t_rx)
+        if len(msgs) == 1:  # the usual chunk (most complete nothing or one frame)
+            return self.track(port, msgs[0])
         out: list[Solution] = []
-        for msg in self.decode(port, data, t_rx):
-            out.extend(self.track(port, msg))
+        for msg in msgs:
+            out += self.track(port, msg)
         return out
 
     def on_source_event(self, event: SourceEvent) -> None:
@@ -270,19 +278,45 @@ class Pipeline:
     def status_outputs(
         self, now: float, counters: dict[str, Any] | None = None
     ) -> list[tuple[str, bytes]]:
-        """The status datagram for every target with ``status: true`` whose format has one."""
+        """The status report for every target that takes one: JSON targets with
+        ``status: true`` (the report in datagrams of at most 1,400 bytes), every NMEA
+        target (its no-fix sentences while there is no solution)."""
         out: list[tuple[str, bytes]] = []
         mode = self.current_mode(now)
-        sensors: dict[str, Any] | None = None
+        report: dict[str, Any] | None = None
         for name, fmt in self.formatters.items():
-            if not self.targets[name].status:
+            if fmt.status_opt_in and not self.targets[name].status:
                 continue
-            if sensors is None:
-                sensors = self.health.summary(now)
-            data = fmt.status(now, mode, sensors, counters or self.counters())
-            if data is not None:
+            if report is None:
+                report = self.status_report(now, counters)
+            for data in fmt.status(now, mode, **report):
                 out.append((name, data))
         return out
+
+    def status_report(self, now: float, counters: dict[str, Any] | None = None) -> dict[str, Any]:
+        """What a status report carries besides its time and mode: ``sensors`` (the health
+        summary plus ``refused``, by reason, :func:`navd.health.refusals`), ``counters``
+        and ``last_fix`` (the newest decision on a USBL fix of this vehicle, or None)."""
+        counters = counters if counters is not None else self.counters()
+        tracker_counters = self.tracker.counters()
+        sensors = self.health.summary(now)
+        for name, summary in sensors.items():
+            kind = drivers.REGISTRY[self.ports[name].driver].sensor
+            summary["refused"] = refusals(kind, tracker_counters)
+        fix_log = self.tracker.fix_log
+        last = fix_log[-1] if fix_log else None
+        last_fix = None
+        if last is not None:
+            last_fix = {
+                "t_valid_unix": round(last.t_valid, 3),
+                "age_s": round(max(0.0, now - last.t_valid), 3),
+                "accepted": last.accepted,
+                "reason": last.reason,
+                "nis": None if last.nis is None else round(last.nis, 3),
+                "sigma_m": round(last.sigma_m, 3),
+                "slant_range_m": round(last.slant_range_m, 1),
+            }
+        return {"sensors": sensors, "counters": counters, "last_fix": last_fix}
 
     def current_mode(self, now: float) -> str | None:
         """The mode the status reports: the last solution's, or ``no_fix`` when it is older

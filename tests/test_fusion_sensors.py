@@ -7,12 +7,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from drivers.messages import Depth, DvlEnsemble, DvlVelocity, GnssFix, ImuSample, UsblFix
+from drivers.messages import (
+    Depth,
+    DvlEnsemble,
+    DvlVelocity,
+    GnssFix,
+    Heading,
+    ImuSample,
+    UsblFix,
+    UsblNorthEast,
+    UsblQuality,
+    UsblRelative,
+)
 from drivers.nmea import NmeaDecoder
 from navd import geodesy as g
 from navd.config import FusionConfig
@@ -85,19 +96,6 @@ def test_per_fix_sigma_replaces_the_model_when_reported() -> None:
     assert nis["ci95"][0] <= nis["mean"] <= nis["ci95"][1]
 
 
-@dataclass(frozen=True, slots=True)
-class Quality:
-    """The fields of the $PTSAQ quality message (the USBL driver declares it)."""
-
-    t_rx: float
-    t_valid: float
-    beacon_id: int
-    sigma_major_m: float | None
-    sigma_minor_m: float | None
-    ellipse_orientation_deg: float | None
-    sigma_depth_m: float | None = None
-
-
 def test_a_quality_after_its_fix_reapplies_it_with_that_covariance() -> None:
     """A fix then its quality (same t_valid and beacon, arriving right after) gives the
     same filter as the fix carrying its ellipse itself: the history re-applies it."""
@@ -110,14 +108,14 @@ def test_a_quality_after_its_fix_reapplies_it_with_that_covariance() -> None:
         TrackerConfig(usbl_beacon_id=1),
         FusionConfig(usbl_sigma_floor_m=3.0, usbl_sigma_slant_frac=0.0, record_for_smoother=True),
     )
-    pending: list[Quality] = []
+    pending: list[UsblQuality] = []
     for m in base:
         for q in pending:
-            ft_b.on_quality(q)
+            ft_b.on_message(q)  # right after its fix, as $PTSAQ follows $PTSAG
         pending = []
         ft_b.on_message(m)
         if isinstance(m, UsblFix):
-            pending.append(Quality(m.t_rx, m.t_valid, 1, 0.5, 0.5, 0.0))
+            pending.append(UsblQuality(m.t_rx, m.t_valid, 1, 0.5, 0.5, 0.0, 0.3))
     assert ft_b.fstats.qualities_attached == ft_b.fstats.fixes - 1
     assert ft_b.fstats.qualities_unmatched == 1
     ft_a.finish()
@@ -127,8 +125,8 @@ def test_a_quality_after_its_fix_reapplies_it_with_that_covariance() -> None:
     worst = max(math.dist(x.p_ecef, y.p_ecef) for x, y in zip(sa, sb, strict=True))
     assert worst < 1e-6
     assert [r.sigma_m for r in ft_a.fix_log] == [r.sigma_m for r in ft_b.fix_log]
-    assert not ft_b.on_quality(Quality(T0, T0 - 1000.0, 1, 1.0, 1.0, 0.0))  # no such fix
-    assert not ft_b.on_quality(Quality(T0, T0 + 8.0, 7, 1.0, 1.0, 0.0))  # another beacon
+    assert not ft_b.on_quality(UsblQuality(T0, T0 - 1000.0, 1, 1.0, 1.0, 0.0, 1.0))  # no fix
+    assert not ft_b.on_quality(UsblQuality(T0, T0 + 8.0, 7, 1.0, 1.0, 0.0, 1.0))  # a beacon
     assert ft_a.fstats.qualities_attached == 0
 
 
@@ -306,9 +304,77 @@ def test_vehicle_gnss_antenna_mounting_from_the_config(tmp_path: object) -> None
     p = Path(str(tmp_path)) / "navd.yaml"
     p.write_text(
         "ports:\n"
-        "  gps: {url: /dev/null, driver: nmea}\n"
-        "  auv_gnss: {url: /dev/null, driver: nmea, options: {antenna: vehicle},\n"
+        "  gps: {url: /dev/ttyS0, driver: nmea}\n"
+        "  auv_gnss: {url: /dev/ttyS1, driver: nmea, options: {antenna: vehicle},\n"
         "             mounting: {lever_arm_m: [0.2, 0.0, -0.6]}}\n"
     )
     t = tracker_config(load_config(p))
     assert t.vehicle_gnss.lever_arm_m == (0.2, 0.0, -0.6)
+
+
+# ----------------------------------------------------------------------------- USBLs
+
+
+def relative_streams(ship_heading: float = 30.0) -> tuple[list[object], list[object],
+                                                          list[object]]:
+    """The run's absolute fixes, and the same as the ship sees them: ship axes from its
+    reference point (Kongsberg C,H: relative_to the vessel's reference point) and north /
+    east of it (Kongsberg C,N); the ship's GGA and HDT beside them."""
+    absolute = [replace(m, sigma_major_m=3.0, sigma_minor_m=1.0, ellipse_orientation_deg=90.0)
+                if isinstance(m, UsblFix) else m for m in stream(duration_s=300.0)]
+    axes: list[object] = []
+    ne: list[object] = []
+    for m in absolute:
+        if isinstance(m, GnssFix):
+            axes.append(Heading(m.t_rx, m.t_valid, ship_heading))
+            ne.append(Heading(m.t_rx, m.t_valid, ship_heading))
+        if isinstance(m, UsblFix):
+            n, e, _ = g.geodetic_to_ned(
+                math.radians(m.lat_deg), math.radians(m.lon_deg), -500.0,
+                math.radians(45.0), math.radians(-30.0), -500.0,
+            )
+            c, s = math.cos(math.radians(ship_heading)), math.sin(math.radians(ship_heading))
+            axes.append(UsblRelative(m.t_rx, m.t_valid, m.frame_number, 1, c * n + s * e,
+                                     -s * n + c * e, 0xF, 500.0, 1, None,
+                                     relative_to="vessel_reference_point",
+                                     sigma_major_m=3.0, sigma_minor_m=1.0,
+                                     ellipse_orientation_deg=60.0))
+            ne.append(UsblNorthEast(m.t_rx, m.t_valid, 1, n, e, 500.0,
+                                    sigma_major_m=3.0, sigma_minor_m=1.0,
+                                    ellipse_orientation_deg=90.0))
+            continue
+        axes.append(m)
+        ne.append(m)
+    return absolute, axes, ne
+
+
+def test_kongsberg_ship_axes_and_north_east_fixes_are_absolute_ones() -> None:
+    absolute, axes, ne = relative_streams()
+    ft_a, a = run(absolute)
+    ft_x, x = run(axes)
+    ft_n, n = run(ne)
+    assert ft_x.fstats.fixes == ft_n.fstats.fixes >= ft_a.fstats.fixes - 1
+    late = [s for s in a if s.t_valid - T0 > 100]
+    px = {s.t_valid: s for s in x}
+    pn = {s.t_valid: s for s in n}
+    # the same points with the same ellipses (3 x 1 m, major axis east: the bow's 60 deg
+    # + the heading's 30)
+    assert max(abs(horiz_error(s) - horiz_error(px[s.t_valid])) for s in late) < 0.05
+    assert max(abs(horiz_error(pn[t]) - horiz_error(px[t])) for t in pn if t - T0 > 100) < 1e-6
+    assert {r.sigma_m for r in ft_x.fix_log} == {3.0}
+
+
+def test_dvl_sigma_replaces_the_configured_velocity_noise() -> None:
+    msgs = [m for m in stream(duration_s=600.0, heading_bias_deg=0.0)
+            if not (isinstance(m, UsblFix) and m.t_valid > T0 + 300)]
+    own = [replace(m, sigma_mps=0.001) if isinstance(m, DvlVelocity) else m for m in msgs]
+    exact = {"heading_sigma_deg": 0.0, "heading_bias_sigma0_deg": 0.0, "scale_sigma0": 0.0,
+             "heading_drift_sigma0_deg_per_h": 0.0, "dvl_sigma_mps": 0.05}
+    _, plain = run(msgs, **exact)
+    _, sig = run(own, **exact)
+
+    def growth(sols: list[Solution]) -> float:
+        at = {round(s.t_valid - T0, 1): s for s in sols}
+        return at[599.8].sigma_east_m**2 - at[300.0].sigma_east_m**2  # type: ignore[operator]
+
+    assert growth(sig) < 0.1 * growth(plain)

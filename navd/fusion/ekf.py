@@ -89,6 +89,7 @@ class Motion:
     u_water: Vec3 | None = None  # water track (coasting on it when u_ned is None)
     vz_mps: float | None = None  # depth rate (down), the vertical while coasting
     heading_sigma_rad: float | None = None  # the attitude source's own heading sigma
+    vel_sigma_mps: float | None = None  # the DVL's own sigma of this sample (per axis)
 
 
 @dataclass(frozen=True)
@@ -218,12 +219,14 @@ def transition(
     q: ProcessNoise,
     heading_sigma_rad: float | None = None,
     vz_from_gauge: bool = False,
+    vel_sigma_mps: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The error-state transition F and process noise Q of one step of ``dt`` seconds.
 
     ``v``: the corrected velocity the position integrates, bottom or water track (the
     current excluded) by ``mode``; unused when coasting. ``heading_sigma_rad`` replaces
-    ``q.heading_rad`` (an INS's own heading sigma, or the DVL's compass)."""
+    ``q.heading_rad`` (an INS's own heading sigma, or the DVL's compass), ``vel_sigma_mps``
+    ``q.vel_mps`` (a DVL's own figure of merit, bottom track)."""
     F = np.eye(N_STATE)
     Q = np.zeros((N_STATE, N_STATE))
     sh = q.heading_rad if heading_sigma_rad is None else heading_sigma_rad
@@ -242,6 +245,8 @@ def transition(
         F[0, IDX_D] = 0.5 * dt * dt * v[1]
         F[1, IDX_D] = -0.5 * dt * dt * v[0]
         sv = q.vel_mps if mode == "bottom" else q.water_vel_mps
+        if mode == "bottom" and vel_sigma_mps is not None:
+            sv = vel_sigma_mps
         q_pos = (sv * dt) ** 2
         q_head = (v[0] * v[0] + v[1] * v[1]) * (sh * dt) ** 2
         Q[0, 0] = Q[1, 1] = q_pos + q_head
@@ -303,7 +308,8 @@ def propagate(state: FilterState, t: float, m: Motion | None, q: ProcessNoise) -
             return state
         return replace(state, vel_ned_mps=vel_ned, vel_ecef_mps=None, mode=mode,
                        coasting_since=None)
-    F, Q = transition(dt, mode, v, state.scale, q, m.heading_sigma_rad, m.vz_mps is not None)
+    F, Q = transition(dt, mode, v, state.scale, q, m.heading_sigma_rad, m.vz_mps is not None,
+                      m.vel_sigma_mps)
     P = F @ state.P @ F.T + Q
     p1, (lat, lon, h), v1e = _integrate(state, dt, vel_ned)
     return replace(

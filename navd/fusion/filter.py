@@ -49,7 +49,6 @@ from typing import Any
 
 import numpy as np
 
-import drivers.messages as messages
 from drivers.messages import (
     Depth,
     DvlEnsemble,
@@ -59,6 +58,9 @@ from drivers.messages import (
     Heading,
     ImuSample,
     UsblFix,
+    UsblNoFix,
+    UsblNorthEast,
+    UsblQuality,
     UsblRelative,
     UsblShipHeading,
 )
@@ -78,10 +80,6 @@ Vec3 = tuple[float, float, float]
 _D2R = math.pi / 180.0
 _R2D = 180.0 / math.pi
 _ZERO: Vec3 = (0.0, 0.0, 0.0)
-
-#: the iXblue fix-quality message ($PTSAQ), once the USBL driver declares it
-_UsblQuality: type | None = getattr(messages, "UsblQuality", None)
-
 
 def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
     """The filter's process noise from its tuning."""
@@ -166,6 +164,8 @@ class FusionStats:
     fixes_too_old: int = 0
     fixes_clock: int = 0
     fixes_unconfirmed: int = 0
+    fixes_no_ship: int = 0  # relative fixes without the ship's position (or heading) yet
+    usbl_no_fix: int = 0  # pings the USBL reported without a position
     fix_sigma_reported: int = 0
     qualities_attached: int = 0
     qualities_unmatched: int = 0
@@ -253,11 +253,18 @@ class FusionTracker(_TrackerBase):
             return []
         if isinstance(msg, UsblFix):
             return self._fusion_usbl(msg)
-        if isinstance(msg, UsblRelative):
+        if isinstance(msg, (UsblRelative, UsblNorthEast)):
             fix = self.ship.to_absolute(msg, self.fusion.usbl_transducer_lever_m)
-            return self._fusion_usbl(fix) if fix is not None else []
-        if _UsblQuality is not None and isinstance(msg, _UsblQuality):
+            if fix is None:
+                self.fstats.fixes_no_ship += 1
+                return []
+            return self._fusion_usbl(fix)
+        if isinstance(msg, UsblQuality):
             self.on_quality(msg)
+            return []
+        if isinstance(msg, UsblNoFix):
+            if msg.beacon_id == self.config.usbl_beacon_id:
+                self.fstats.usbl_no_fix += 1
             return []
         if (
             isinstance(msg, (Heading, UsblShipHeading))
@@ -474,7 +481,8 @@ class FusionTracker(_TrackerBase):
         else:
             r, p, hd = self._euler_deg(att)
             u = self._mechanise(m, att)
-            motion = ekf.Motion(u_ned=u, heading_sigma_rad=hs)
+            vs = m.sigma_mps if m.sigma_mps is not None and math.isfinite(m.sigma_mps) else None
+            motion = ekf.Motion(u_ned=u, heading_sigma_rad=hs, vel_sigma_mps=vs)
             if u is None:
                 uw = water[1] if water is not None and f.water_track else None
                 motion = ekf.Motion(u_water=uw, vz_mps=self.depth_rate(t), heading_sigma_rad=hs)
@@ -689,7 +697,7 @@ class FusionTracker(_TrackerBase):
             return None
         return transducer_ecef(p, self.ship.heading(t), self.fusion.usbl_transducer_lever_m)
 
-    def on_quality(self, q: Any) -> bool:
+    def on_quality(self, q: UsblQuality | Any) -> bool:
         """A fix's quality that follows it ($PTSAQ: ``t_valid``, ``beacon_id`` and
         :class:`~navd.fusion.fixes.FixUncertainty`): attach it to its fix and, if the
         fix is already applied, re-apply it (and everything after) with that covariance.

@@ -13,7 +13,7 @@ import math
 from bisect import bisect_right
 from collections import deque
 
-from drivers.messages import UsblFix, UsblRelative
+from drivers.messages import UsblFix, UsblNorthEast, UsblRelative
 from navd import geodesy as g
 
 Vec3 = tuple[float, float, float]
@@ -107,17 +107,36 @@ class ShipHistory:
         p = self.position(t)
         return None if p is None else g.geodetic_to_ecef_f(*p)
 
-    def to_absolute(self, m: UsblRelative, array_lever_m: Vec3) -> UsblFix | None:
-        """$PTSAX (array frame) + the ship's position and heading at ``t_valid`` + the
-        array's lever arm from the antenna (ship fwd, stbd, down) -> an absolute fix."""
+    def to_absolute(self, m: UsblRelative | UsblNorthEast, array_lever_m: Vec3) -> UsblFix | None:
+        """A fix relative to the ship + the ship's position (and heading) at ``t_valid`` ->
+        an absolute fix. ``UsblRelative`` ($PTSAX, Kongsberg ``C,H``) is in ship axes,
+        rotated by the heading; ``UsblNorthEast`` ($PTSAY, Kongsberg ``C,N``) is already
+        north/east. From the acoustic array (GAPS) the array's lever arm from the antenna
+        (ship fwd, stbd, down) is added, rotated by the heading; from the vessel's reference
+        point (Kongsberg APOS, offsets applied) nothing: the antenna is taken as that point.
+        The fix's own error ellipse comes along (a ship-axes orientation turned to north)."""
         ship = self.position(m.t_valid)
-        hdg = self.heading(m.t_valid)
-        if ship is None or hdg is None:
+        if ship is None:
             return None
-        lx, ly, _lz = array_lever_m
-        fwd, stbd = lx + m.x_fwd_m, ly + m.y_stbd_m
-        c, s = math.cos(hdg), math.sin(hdg)
-        north, east = c * fwd - s * stbd, s * fwd + c * stbd
+        from_array = m.relative_to == "acoustic_array"
+        needs_heading = isinstance(m, UsblRelative) or from_array
+        hdg = self.heading(m.t_valid)
+        if needs_heading and hdg is None:
+            return None
+        c, s = (math.cos(hdg), math.sin(hdg)) if hdg is not None else (1.0, 0.0)
+        lx, ly, _lz = array_lever_m if from_array else (0.0, 0.0, 0.0)
+        north, east = c * lx - s * ly, s * lx + c * ly
+        ori = m.ellipse_orientation_deg
+        if isinstance(m, UsblRelative):
+            north += c * m.x_fwd_m - s * m.y_stbd_m
+            east += s * m.x_fwd_m + c * m.y_stbd_m
+            if ori is not None and hdg is not None:
+                ori = (ori + hdg * _R2D) % 360.0  # from the bow -> from north
+            flags = m.validity_flags
+        else:
+            north += m.north_m
+            east += m.east_m
+            flags = m.validity_flags if m.validity_flags is not None else 0xF
         lat, lon, _h = g.ned_to_geodetic(north, east, 0.0, ship[0], ship[1], ship[2])
         return UsblFix(
             t_rx=m.t_rx,
@@ -126,8 +145,12 @@ class ShipHistory:
             beacon_id=m.beacon_id,
             lat_deg=lat * _R2D,
             lon_deg=wrap_pi(lon) * _R2D,
-            hydrophone_flags=m.validity_flags,
+            hydrophone_flags=flags,
             depth_m=m.depth_m,
             depth_validity=m.depth_validity or 0,
             sensor_depth_m=m.sensor_depth_m,
+            sigma_major_m=m.sigma_major_m,
+            sigma_minor_m=m.sigma_minor_m,
+            ellipse_orientation_deg=ori,
+            sigma_depth_m=m.sigma_depth_m,
         )

@@ -17,7 +17,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.messages import Message, UsblFix
+import drivers
+from drivers.messages import DvlVelocity, Message, UsblFix
 from navd.capture import read_manifest
 from navd.config import Config
 from navd.pipeline import Listener, Pipeline, make_tracker, tracker_config
@@ -52,6 +53,10 @@ class ReplayResult:
     smoothed: list[Solution] | None = None
     #: the paper's dead reckoning on the same messages, when the tracker is another one
     dr_solutions: list[Solution] | None = None
+    #: per port, the frames its DVL velocities came in (instrument, ship, earth)
+    dvl_frames: dict[str, set[str]] = field(default_factory=dict)
+    #: why there was no solution, or what was refused (navd.diagnosis), at the end
+    diagnosis: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -88,18 +93,30 @@ class ReplayCollector(Listener):
         self.fixes: list[UsblFix] = []
         self.timeline = {name: PortTimeline() for name in pipeline.decoders}
         self.counts = dict.fromkeys(pipeline.decoders, 0)
+        kind = {n: drivers.REGISTRY[p.driver].sensor for n, p in pipeline.ports.items()}
+        self._usbl_ports = {n for n, k in kind.items() if k == "usbl"}
+        self._dvl_ports = {n for n, k in kind.items() if k == "dvl"}
         self.dr = dead_reckoning
         self.dr_solutions: list[Solution] | None = [] if dead_reckoning is not None else None
+        self.dvl_frames: dict[str, set[str]] = {}
 
-    def on_message(self, port: str, msg: Message) -> None:
-        self.counts[port] += 1
-        t = self.pipeline.now
-        assert t is not None
-        self.timeline[port].messages.append(t)
-        if type(msg) is UsblFix:
-            self.fixes.append(msg)
+    def on_messages(self, port: str, t_rx: float, msgs: list[Message]) -> None:
+        n = len(msgs)
+        self.counts[port] += n
+        if n == 1:
+            self.timeline[port].messages.append(t_rx)
+        else:
+            self.timeline[port].messages.extend([t_rx] * n)
+        if port in self._usbl_ports:
+            self.fixes += [m for m in msgs if type(m) is UsblFix]
+        if port in self._dvl_ports:
+            for m in msgs:
+                if type(m) is DvlVelocity:
+                    self.dvl_frames.setdefault(port, set()).add(m.vel_frame)
         if self.dr is not None and self.dr_solutions is not None:
-            self.dr_solutions += self.dr.on_message(msg)
+            on_message = self.dr.on_message
+            for m in msgs:
+                self.dr_solutions += on_message(m)
 
     def on_solution(self, sol: Solution, outputs: list[tuple[str, bytes]]) -> None:
         self.solutions.append(sol)
@@ -164,7 +181,8 @@ def replay_in_process(
         beside = DeadReckoningTracker(tracker_config(config))
     col = ReplayCollector(p, beside)
     p.add_listener(col)
-    decoders, feed = p.decoders, p.feed
+    # the loop's two stages, as the daemon calls them (one call less per chunk than feed)
+    decoders, decode, track = p.decoders, p.decode, p.track
     t_first: float | None = None
     t_last: float | None = None
     n_chunks = 0
@@ -176,12 +194,17 @@ def replay_in_process(
         if t_first is None:
             t_first = t_rx
         t_last = t_rx
-        feed(port, data, t_rx)
+        for msg in decode(port, data, t_rx):
+            track(port, msg)
         if progress is not None and n_chunks % 512 == 0:
             progress.update(t_rx - t_first, sum(col.counts.values()), time.perf_counter() - wall0)
     p.finish()
     wall = time.perf_counter() - wall0
     tr = p.tracker
+    from navd.diagnosis import diagnose, snapshot
+
+    reasons = diagnose(snapshot(p, t_last, live=False)) if t_last is not None else [
+        "no data: the input has no chunk for the configured ports"]
     return ReplayResult(
         solutions=col.solutions,
         outputs=col.outputs,
@@ -197,6 +220,8 @@ def replay_in_process(
         fix_records=list(tr.fix_log),
         smoothed=(tr.smoothed() or None) if smooth else None,
         dr_solutions=col.dr_solutions,
+        dvl_frames=col.dvl_frames,
+        diagnosis=reasons,
     )
 
 

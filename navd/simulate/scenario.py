@@ -24,7 +24,9 @@ import yaml
 
 from drivers.messages import GnssFix, GnssVelocity, Message
 from navd.capture import CaptureWriter, Manifest, PortInfo, utc_iso, write_manifest
+from navd.config import Config, FilterConfig, Mounting, PortConfig, SerialSettings, VehicleConfig
 from navd.errors import ConfigError
+from navd.recorder import manifest_port, navigation_block
 from navd.simulate import sensors as S
 from navd.simulate.truth import (
     RAMP_PEAK,
@@ -33,6 +35,7 @@ from navd.simulate.truth import (
     ShipModel,
     Truth,
     build_truth,
+    dcm_to_euler,
     ramp_for,
     smootherstep,
     write_truth_csv,
@@ -322,6 +325,11 @@ def parse_scenario(text: str, file: str = "<scenario>") -> Scenario:
                           f"unknown sensor; valid: {', '.join(SENSOR_TYPES)}")
         cfg = build(ctx, f"sensors.{sname}", SENSOR_TYPES[sname], sdoc)
         _check_sensor(ctx, f"sensors.{sname}", cfg, truth.rate_hz)
+        if isinstance(cfg, S.UsblConfig) and cfg.driver == "kongsberg":
+            from drivers.utm import zone_of
+
+            cfg.utm_zone = cfg.utm_zone or zone_of(lon)  # the APOS set for the work site
+            cfg.utm_hemisphere = cfg.utm_hemisphere or ("N" if lat >= 0 else "S")
         sensors[sname] = cfg
     ports = [c.port for c in sensors.values() if c.enabled]
     if len(set(ports)) != len(ports):
@@ -359,10 +367,21 @@ def _check_sensor(ctx: _Ctx, key: str, cfg: Any, truth_rate: float) -> None:
     _positive(ctx, f"{key}.serial.baud", ser.baud)
     _positive(ctx, f"{key}.serial.read_interval_s", ser.read_interval_s)
     _positive(ctx, f"{key}.serial.max_read_bytes", ser.max_read_bytes)
-    if isinstance(cfg, S.DvlConfig) and cfg.frame not in ("instrument", "ship", "earth"):
-        raise ctx.err(f"{key}.frame", f"must be instrument, ship or earth, got {cfg.frame!r}")
+    if isinstance(cfg, S.DvlConfig):
+        if cfg.driver not in S.DVL_FRAMES:
+            raise ctx.err(f"{key}.driver", f"must be one of {', '.join(S.DVL_FRAMES)}")
+        frames = S.DVL_FRAMES[cfg.driver]
+        if cfg.frame is not None and cfg.frame not in frames:
+            raise ctx.err(f"{key}.frame",
+                          f"must be {' or '.join(frames)} for {cfg.driver}, got {cfg.frame!r}")
+        if cfg.water_track and cfg.driver != "rdi_pd0":
+            raise ctx.err(f"{key}.water_track", f"the {cfg.driver} simulation has no water track")
     if isinstance(cfg, S.AhrsConfig) and cfg.frame not in ("ENU", "NED", "NWU"):
         raise ctx.err(f"{key}.frame", f"must be ENU, NED or NWU, got {cfg.frame!r}")
+    if isinstance(cfg, S.AhrsConfig) and cfg.driver not in S.AHRS_DRIVERS:
+        raise ctx.err(f"{key}.driver", f"must be one of {', '.join(S.AHRS_DRIVERS)}")
+    if isinstance(cfg, S.UsblConfig):
+        _check_usbl(ctx, key, cfg)
     if isinstance(cfg, S.DepthConfig):
         if cfg.driver not in DEPTH_DRIVERS:
             raise ctx.err(f"{key}.driver", f"must be one of {', '.join(DEPTH_DRIVERS)}")
@@ -374,6 +393,21 @@ def _check_sensor(ctx: _Ctx, key: str, cfg: Any, truth_rate: float) -> None:
 
 
 DEPTH_DRIVERS = ("paroscientific", "valeport")
+
+
+def _check_usbl(ctx: _Ctx, key: str, cfg: S.UsblConfig) -> None:
+    from drivers.kongsberg import COORDINATES
+
+    if cfg.driver not in S.USBL_DRIVERS:
+        raise ctx.err(f"{key}.driver", f"must be one of {', '.join(S.USBL_DRIVERS)}")
+    if cfg.coordinates not in COORDINATES:
+        raise ctx.err(f"{key}.coordinates", f"must be one of {', '.join(COORDINATES)}")
+    if cfg.utm_zone is not None and not 1 <= cfg.utm_zone <= 60:
+        raise ctx.err(f"{key}.utm_zone", f"must be 1..60, got {cfg.utm_zone}")
+    if cfg.utm_hemisphere not in (None, "N", "S"):
+        raise ctx.err(f"{key}.utm_hemisphere", f"must be N or S, got {cfg.utm_hemisphere!r}")
+    if cfg.driver == "kongsberg" and cfg.ship_lines:
+        raise ctx.err(f"{key}.ship_lines", "a Kongsberg HiPAP sends no ship lines")
 
 
 def _turn_integral() -> float:
@@ -531,6 +565,26 @@ def _enc_pd0(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
     return enc
 
 
+def _enc_nortek(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
+    from drivers import nortek
+
+    def enc(msgs: tuple[Message, ...]) -> bytes:
+        return nortek.encode(msgs[1], msgs[0], serial_number=100996)  # type: ignore[arg-type]
+
+    return enc
+
+
+def _enc_waterlinked(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
+    from drivers import waterlinked
+
+    period_ms = 1000.0 / cfg.rate_hz
+
+    def enc(msgs: tuple[Message, ...]) -> bytes:
+        return waterlinked.encode(msgs[0], "wrz", time_ms=period_ms)
+
+    return enc
+
+
 def _enc_nmea(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
     from drivers import nmea
 
@@ -549,6 +603,27 @@ def _enc_posidonia(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
 
     def enc(msgs: tuple[Message, ...]) -> bytes:
         return posidonia.encode(msgs[0])
+
+    return enc
+
+
+def _enc_kongsberg(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
+    from drivers import kongsberg
+
+    axes = cfg.coordinates
+
+    def enc(msgs: tuple[Message, ...]) -> bytes:
+        return kongsberg.encode(msgs[0], coordinates=axes, utm_zone=cfg.utm_zone,
+                                utm_hemisphere=cfg.utm_hemisphere or "N")
+
+    return enc
+
+
+def _enc_phins(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
+    from drivers import phins
+
+    def enc(msgs: tuple[Message, ...]) -> bytes:
+        return phins.encode(msgs[0])  # type: ignore[arg-type]
 
     return enc
 
@@ -573,8 +648,12 @@ def _enc_depth(cfg: Any) -> Callable[[tuple[Message, ...]], bytes]:
 ENCODERS: dict[str, Callable[[Any], Callable[[tuple[Message, ...]], bytes]]] = {
     "xsens_mtdata2": _enc_xsens,
     "rdi_pd0": _enc_pd0,
+    "nortek": _enc_nortek,
+    "waterlinked": _enc_waterlinked,
     "nmea": _enc_nmea,
     "posidonia": _enc_posidonia,
+    "kongsberg": _enc_kongsberg,
+    "phins": _enc_phins,
     "paroscientific": _enc_depth,
     "valeport": _enc_depth,
 }
@@ -587,6 +666,59 @@ def sensor_rng(seed: int, name: str) -> np.random.Generator:
     """The sensor's own generator: adding or removing a sensor leaves the others' noise."""
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, zlib.crc32(
         name.encode())])))
+
+
+def _deg3(values: Any) -> tuple[float, float, float]:
+    """Three angles or lengths rounded to 1e-9 (a matrix round trip's noise off, -0 off)."""
+    a, b, c = (round(float(v), 9) + 0.0 for v in values)
+    return (a, b, c)
+
+
+def true_mounting(sensor: str, cfg: Any) -> Mounting | None:
+    """The mounting of a simulated sensor in navd's convention (``navd.config.Mounting``:
+    sensor -> body rotation, lever arm in body axes), as a configuration would state it;
+    None for the ship's GNSS (not on the vehicle)."""
+    if sensor == "dvl":
+        rot = (0.0, 0.0, 0.0)
+        frame = S.dvl_frame(cfg)
+        # ship and earth frames: a fixed permutation, then (Water Linked, whose vehicle
+        # frame is the ship frame after its own mounting rotation) the residual rotation
+        if frame == "instrument" or (frame == "ship" and cfg.driver == "waterlinked"):
+            r_bi = S.dvl_body_from_instrument(cfg.mount_rpy_deg, cfg.driver)
+            rot = _deg3(math.degrees(float(x)) for x in dcm_to_euler(r_bi))
+        return Mounting(_deg3(cfg.lever_arm_m), rot)
+    if sensor == "depth":
+        return Mounting(_deg3(cfg.lever_arm_m))
+    if sensor == "usbl":
+        return Mounting(_deg3(cfg.transponder_lever_arm_m))
+    if sensor == "ahrs":
+        return Mounting(rotation_deg=_deg3(cfg.mount_rpy_deg))
+    return None
+
+
+def vehicle_config(scn: Scenario, outputs: dict[str, S.SensorOutput]) -> Config:
+    """The navd configuration of the simulated vehicle: each port's driver, options and
+    latency as in the manifest, its true mounting, a timeout of 2.5 frame intervals (at
+    least 2 s), the vehicle's beacon and geoid separation, the default filter."""
+    ports: dict[str, PortConfig] = {}
+    for sname, so in outputs.items():
+        opts = dict(so.options)
+        latency = float(opts.pop("latency_s", so.latency_s))
+        interval = float(np.median(np.diff(so.t_tx))) if len(so.t_tx) > 1 else 1.0
+        mounting = true_mounting(sname, scn.sensors[sname])
+        ports[so.port] = PortConfig(
+            url=f"sim:{so.port}", driver=so.driver, options=opts,
+            serial=SerialSettings(baud=so.serial.baud), latency_s=latency,
+            timeout_s=max(2.0, round(2.5 * interval, 1)),
+            mounting=mounting if mounting is not None else Mounting(), name=so.port,
+        )
+    usbl = scn.sensors.get("usbl")
+    vehicle = VehicleConfig(
+        name=scn.name,
+        usbl_beacon_id=int(usbl.beacon_id) if usbl is not None and usbl.enabled else None,
+        geoid_sep_m=float(scn.geoid_sep_m),
+    )
+    return Config(ports=ports, vehicle=vehicle, filter=FilterConfig())
 
 
 @dataclass
@@ -612,6 +744,7 @@ def run_scenario(scn: Scenario, out_dir: str | Path, log: Callable[[str], None] 
     outputs: dict[str, S.SensorOutput] = {}
     missing: dict[str, str] = {}
     infos: dict[str, Any] = {}
+    written: dict[str, S.SensorOutput] = {}
     for sname, cfg in scn.sensors.items():
         if not cfg.enabled:
             continue
@@ -649,25 +782,30 @@ def run_scenario(scn: Scenario, out_dir: str | Path, log: Callable[[str], None] 
                 w.write(tn, view[prev:e].tobytes())
                 prev = e
         declared = so.latency_s + 10.0 / cfg.serial.baud + cfg.serial.read_interval_s / 2
-        opts = dict(so.options)
         if "latency_s" not in cfg.decoder_options:
-            opts["latency_s"] = round(declared, 6)
-        serial = {"baud": cfg.serial.baud, "bytesize": 8, "parity": "N", "stopbits": 1}
-        ports[so.port] = PortInfo(driver=so.driver, file=fname, options=opts, serial=serial)
+            so.options["latency_s"] = round(declared, 6)
+        written[sname] = so
         queue = float(np.max(t_start - so.t_tx)) if len(t_start) else 0.0
         port_stats[so.port] = {"sensor": sname, "frames": nfr, "bytes": len(stream),
                                "chunks": len(ends), "max_queue_delay_s": round(queue, 6),
                                "declared_latency_s": round(declared, 6)}
         so.info["uart_read_phase_s"] = round(phase, 9)
         say(f"{sname}: {nfr} frames, {len(stream)} bytes, {len(ends)} chunks -> {fname}")
-    if not ports:
+    if not written:
         why = "; ".join(f"{k}: {v}" for k, v in missing.items()) or "no sensor enabled"
         raise ConfigError(scn.source_file, "sensors", f"no sensor produced any output ({why})")
+    # the manifest carries the vehicle's true configuration (docs/capture-format.md), as a
+    # capture recorded by `navd run` carries the daemon's: `navd replay` needs no -c
+    vcfg = vehicle_config(scn, written)
+    serial = {"bytesize": 8, "parity": "N", "stopbits": 1}
+    for name, pc in vcfg.ports.items():
+        ports[name] = manifest_port(name, pc, serial={"baud": pc.serial.baud, **serial})
     extra: dict[str, Any] = {"simulated": {"scenario": scn.name, "seed": scn.seed,
                                            "generator": "navd simulate"}}
     if scn.perfect:
         extra["simulated"]["perfect"] = True
-    write_manifest(out, Manifest(start_utc=utc_iso(scn.t0_unix), ports=ports, extra=extra))
+    write_manifest(out, Manifest(start_utc=utc_iso(scn.t0_unix), ports=ports, extra=extra,
+                                 navigation=navigation_block(vcfg)))
     (out / "scenario.yaml").write_text(scn.source_text, encoding="utf-8")
     rows = write_truth_csv(str(out / "truth.csv"), truth, scn.truth.decimation)
     fixes = outputs["usbl"].tables.get("usbl_fixes", []) if "usbl" in outputs else []
