@@ -63,3 +63,20 @@ def test_quick_bench_runs() -> None:
         capture_output=True, text=True, timeout=600, check=True,
     ).stdout
     assert "filter / PCRB (delays)" in out and "zero-delay oracle" in out and "demo" in out
+
+
+def test_real_dive_dead_reckons_the_winriver_boat_on_its_own_attitude() -> None:
+    """bench/real_dive.py: winriver02.PD0 dead-reckoned on the ADCP's own heading, one
+    alignment offset fitted on the first half of its GNSS track, scored on the second."""
+    from tests.upstream import upstream
+
+    path = upstream("pd0/winriver02.PD0")
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "real_dive.py"), str(path)],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    assert "attitude source dvl" in out
+    import re
+
+    end = float(re.search(r"end error [\d.]+ m = ([\d.]+) %", out)[1])  # type: ignore[index]
+    offset = float(re.search(r"half \(\d+ GGAs, [\d.]+ m\): ([-+\d.]+) deg", out)[1])  # type: ignore[index]
+    assert end < 10.0  # % of the distance; 44.8 % without the offset
+    assert -40.0 < offset < -10.0  # the declination there in 2017 is about -17.5 deg
