@@ -33,6 +33,9 @@ against the one-sigma model.
     .venv/bin/python bench/accuracy.py                  # everything, 16 draws
     .venv/bin/python bench/accuracy.py --quick          # 3 draws, short sweep: a smoke run
     .venv/bin/python bench/accuracy.py --scenario deep-6000m --draws 4
+
+Last, issue 14's comparison: the survey with a Kongsberg USBL, a PHINS and a Nortek DVL
+(``survey-vendors``) against the same survey with the paper's sensors, same noise levels.
 """
 
 from __future__ import annotations
@@ -69,6 +72,9 @@ from navd.tracker import DeadReckoningTracker, TrackerConfig  # noqa: E402
 
 SCENARIOS = ["survey-1000m", "deep-6000m", "transit-70N"]
 STEADY_S = 600.0
+#: issue 14: the survey with the other vendors' sensors (Kongsberg USBL, PHINS, Nortek DVL)
+#: at the same noise levels, against the survey with the paper's (Posidonia, Xsens, RDI)
+VENDORS = ("survey-vendors", "survey-1000m")
 #: the survey with a fix noise that varies along the dive (issue 14's measurement)
 VARYING = {"base": "survey-1000m", "name": "survey-varying",
            "noise_schedule": [{"from_s": 600.0, "until_s": 1200.0, "factor": 4.0},
@@ -658,6 +664,20 @@ def _varying_draw(su: Setup, d: int) -> dict[str, Any]:
     return out
 
 
+def vendors(n_draws: int, work: Path, done: dict[str, dict[str, Any]], jobs: int = 1
+            ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Issue 14: the survey navigated with Kongsberg + PHINS + Nortek, and with Posidonia +
+    Xsens + RDI (reused when the main table ran it with as many draws)."""
+    out = []
+    for name in VENDORS:
+        r = done.get(name)
+        if r is None or r["draws"] != n_draws:
+            scn = sim.load_scenario(ROOT / "config" / "scenarios" / f"{name}.yaml")
+            r = evaluate(setup(name, scn, work), n_draws, jobs=jobs)
+        out.append(r)
+    return out[0], out[1]
+
+
 # --------------------------------------------------------------------------- printing
 
 
@@ -680,6 +700,8 @@ def main() -> int:
                     help="USBL noise fractions of the deep dive's time-of-validity sweep "
                     "(default 0.005,0.002,0.0005; --quick 0.0005); empty to skip")
     ap.add_argument("--no-varying", action="store_true", help="skip the varying-noise dive")
+    ap.add_argument("--no-vendors", action="store_true",
+                    help="skip the other vendors' survey (Kongsberg + PHINS + Nortek)")
     ap.add_argument("--jobs", type=int, default=1, help="draws run in this many processes")
     args = ap.parse_args()
     n = args.draws if args.draws is not None else (3 if args.quick else 16)
@@ -698,6 +720,8 @@ def main() -> int:
             results.append(evaluate(su, n, arrival=name != "transit-70N", jobs=args.jobs))
         sweep = tov_sweep(fracs, max(n // 2, 2), work, args.jobs) if fracs else []
         varying = None if args.no_varying else varying_noise(max(n // 2, 2), work, args.jobs)
+        vend = None if args.no_vendors else vendors(
+            n, work, {r["scenario"]: r for r in results}, args.jobs)
     print(f"horizontal RMS error (m), Monte Carlo over {n} draws of the USBL noise, against "
           "the posterior Cramér-Rao bound (PCRB) on the same solutions")
     print(f"{'scenario':14} | {'':>13} | {'filter / PCRB (delays)':>28} | "
@@ -752,6 +776,22 @@ def main() -> int:
         for key, label in (("own", "each fix's own sigma"), ("model", "the model's sigma")):
             v = varying[key]
             print(f"  {label:22} | whole {ratio(v['whole'])} | after 10 min {ratio(v['late'])}")
+    if vend is not None:
+        print()
+        a, b = vend
+        print(f"the same survey with the other vendors' sensors, same noise levels ({a['draws']}"
+              " draws; goal: within 1.1 x the error of Posidonia + Xsens + RDI)")
+        for key, label in (("whole", "whole dive"), ("late", "after 10 min")):
+            fa, fb = a["filter"][key], b["filter"][key]
+            sa, sb = a["smoother"][key], b["smoother"][key]
+            print(f"  {label:13} | Kongsberg + PHINS + Nortek filter {ratio(fa)} |"
+                  f" Posidonia + Xsens + RDI {ratio(fb)} | ratio {fa[0] / fb[0]:5.2f}x"
+                  f" {verdict(fa[0] / fb[0], 1.10)} | smoother {sa[0]:.3f} vs {sb[0]:.3f}"
+                  f" = {sa[0] / sb[0]:4.2f}x")
+        ne = a["nees"]
+        print(f"  Kongsberg + PHINS + Nortek: NEES {ne['mean']:5.2f} in [{ne['ci'][0]:.2f},"
+              f" {ne['ci'][1]:.2f}], NIS " + ", ".join(
+                  f"{k} {v['mean']:.2f}" for k, v in a["nis"].items()))
     print()
     for r in results:
         e = r["estimates"]

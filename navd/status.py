@@ -219,6 +219,11 @@ def render(snap: Mapping[str, Any]) -> list[Line]:
     lines.append((f"sigma     N {_f(sn, '.2f', ' m'):<10}E {_f(se, '.2f', ' m'):<10}"
                   f"D {_f(sd, '.2f', ' m')}   (1-sigma)", NORMAL))
 
+    att = rep.get("counters", {}).get("tracker", {}).get("attitude") or {}
+    if att.get("source") == "dvl":
+        lines.append(("attitude  the DVL's own (no attitude port, or it is stale): "
+                      "heading sigma larger", WARN))
+
     # ---- the last USBL fix
     fix = rep.get("last_fix")
     filt = rep.get("counters", {}).get("tracker", {}).get("filter", {})

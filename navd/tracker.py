@@ -15,8 +15,9 @@ Algorithm (paper sections III-IV, with the errata of docs/paper.md):
    after the fix that arrived before it (they are buffered) are integrated at once.
 2. **Every DVL sample**: attitude slerp-interpolated (quaternions, no 360/0 wrap problem)
    to the sample's ``t_valid`` from a bounded IMU history (past the newest IMU sample, by
-   at most ``attitude_hold_s``: extrapolated with its rate of turn); DVL frame -> body through the
-   mounting rotation; lever-arm term ``v_ref = v_dvl - ω × r`` with the IMU rate of turn;
+   at most ``attitude_hold_s``: extrapolated with its rate of turn); DVL frame -> body
+   through the mounting rotation; lever-arm term ``v_ref = v_dvl - ω × r`` with the IMU
+   rate of turn (from an INS that sends none, the rate between consecutive attitudes);
    body -> NED (eq. 1, errata 1/2); NED -> ECEF (eq. 4, errata 6) and integration in
    ECEF with the **trapezoidal rule (Heun)**: ``p1 = p0 + dt/2 (v0^e + R_n^e(p*) v1^n)``
    with ``p* = p0 + dt v0^e``. The ECEF velocity of a vehicle moving straight is smooth
@@ -285,6 +286,24 @@ class _TrackerBase:
 
     # ------------------------------------------------------------------ IMU
 
+    def _rate_between(self, i: int) -> Vec3:
+        """The body rate of turn from the attitudes of samples ``i - 1`` and ``i``: the
+        rotation conj(q0) ⊗ q1 over their interval (the mean rate, half a sample late), for
+        the lever-arm term ω × r when the attitude source sends no rates. Across a gap
+        longer than ``attitude_max_gap_s``, the previous sample's rate."""
+        dt = self._att_t[i] - self._att_t[i - 1]
+        if not 0.0 < dt <= self.config.attitude_max_gap_s:
+            return self._att_w[i - 1]
+        q0 = self._quat(i - 1)
+        w, x, y, z = _quat_mul((q0[0], -q0[1], -q0[2], -q0[3]), self._quat(i))
+        if w < 0.0:  # the shorter way round
+            w, x, y, z = -w, -x, -y, -z
+        s = math.sqrt(x * x + y * y + z * z)
+        if s < 1e-15:
+            return _ZERO
+        k = 2.0 * math.atan2(s, w) / (s * dt)
+        return (x * k, y * k, z * k)
+
     def _on_imu(self, m: ImuSample) -> None:
         self.stats.imu_samples += 1
         if m.aligning:  # an INS still aligning: its attitude is not yet true
@@ -314,11 +333,11 @@ class _TrackerBase:
         if ts and m.t_valid <= ts[-1]:
             self.stats.imu_out_of_order += 1
             return
-        if rate is None:
-            rate = self._att_w[-1] if self._att_w else _ZERO
         ts.append(m.t_valid)
         self._att_q.append(q)
-        self._att_w.append(rate)
+        self._att_w.append(_ZERO if rate is None else rate)
+        if rate is None and len(ts) > 1:  # an INS that sends none (PHINS Standard protocol)
+            self._att_w[-1] = self._rate_between(len(ts) - 1)
         if len(ts) > 256 and m.t_valid - ts[128] > self.config.attitude_history_s:
             k = bisect_right(ts, m.t_valid - self.config.attitude_history_s)
             del ts[:k]

@@ -112,3 +112,18 @@ def test_listen_from_config_takes_a_loopback_json_target_only(tmp_path: Path) ->
     no_local = tmp_path / "navd.yaml"
     no_local.write_text(text.replace("host: 127.0.0.1", "host: 10.0.0.9"))
     assert listen_from_config(str(no_local)) is None
+
+
+def test_render_says_when_the_attitude_is_the_dvls_own() -> None:
+    def text_of(source: str) -> str:
+        m = StatusModel()
+        parts = JsonFormatter(source="rov1").status(
+            T, "fused", {"dvl": {"state": "ok"}, "imu": {"state": "stale"}},
+            {"tracker": {"attitude": {"source": source, "dvl_steps": 12}}})
+        for p in parts:
+            m.feed(p, 1.0)
+        m.feed(solution(), 1.0)
+        return "\n".join(t for t, _s in render(m.snapshot(1.5, "127.0.0.1:10111")))
+
+    assert "attitude  the DVL's own" in text_of("dvl")
+    assert "attitude" not in text_of("imu").replace("attitude port", "")

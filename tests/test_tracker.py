@@ -255,6 +255,29 @@ def test_deterministic() -> None:
     assert a == b and len(a) == 151
 
 
+def test_lever_arm_rate_from_the_attitudes_of_an_ins_that_sends_none() -> None:
+    # the same spin, attitude at 20 Hz without rates (a PHINS on the Standard protocol):
+    # the rate between consecutive attitudes takes the lever-arm term out; a zero rate
+    # (the tracker before) leaves the ~2 m circle
+    w = 0.1
+    cfg = TrackerConfig(dvl=Mounting(lever_arm_m=(2.0, 0.0, 0.0)))
+    msgs: list[object] = [Depth(-0.2, -0.2, 10.0)]
+    for k in range(-10, 601):
+        t = k / 20
+        msgs.append(ImuSample(t, t, roll_deg=0.0, pitch_deg=0.0,
+                              heading_deg=math.degrees(w * t) % 360.0))
+        if k == 0:
+            msgs.append(fix(0.0))
+        if k % 4 == 0 and k >= 0:
+            msgs.append(dvl(t + 0.003, (0.2, 0.0, 0.0), "ship"))
+    tr = DeadReckoningTracker(cfg)
+    sols = feed(tr, msgs)
+    att = tr.attitude_at(10.0)
+    assert att is not None and att[1] == pytest.approx((0.0, 0.0, w), abs=1e-12)
+    worst = max(math.hypot(*ned_of(s)[:2]) for s in sols)
+    assert worst < 1e-3  # the derived rate lags half a sample: 2 m x 0.1 rad/s x 25 ms x w
+
+
 def test_attitude_extrapolated_with_rate_past_newest_sample() -> None:
     tr = DeadReckoningTracker(TrackerConfig(dvl=DVL_INSTR, attitude_hold_s=0.1))
     tr.on_message(Depth(0.0, 0.0, 10.0))

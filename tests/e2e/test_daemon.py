@@ -42,7 +42,7 @@ def test_run_outputs_notify_and_clean_stop(rig) -> None:  # type: ignore[no-unty
     rig.start()
     ready = rig.wait_notify("READY=1", timeout_s=10)
     assert "STATUS=" in ready
-    rig.feed(4.0)
+    rig.feed(5.0)  # the filter starts on the second USBL fix (init_confirm), 2 s in
     t_end = time.monotonic()
     time.sleep(1.2)
     rig.nmea.poll()

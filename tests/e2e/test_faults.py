@@ -36,11 +36,11 @@ STATUS_LAG_S = 0.5 + 0.4
 EVERY: frozenset[str] = frozenset()
 
 
-def _with_filter(rig: Any) -> None:
+def _with_filter(rig: Any, extra: str = "") -> None:
     links = {name: rig.ports[name].link for name in RATES_HZ}
     rig.config = write_config(
         rig.tmp, links, rig.nmea.port, rig.json.port, rig.capture_dir,
-        f"filter:\n  kind: fusion\n  dvl_absent_s: {DVL_ABSENT_S}\n",
+        f"filter:\n  kind: fusion\n  dvl_absent_s: {DVL_ABSENT_S}\n{extra}",
     )
 
 
@@ -153,24 +153,30 @@ def test_dead_reckoning_alone_sigma_grows(rig) -> None:  # type: ignore[no-untyp
                       for d in st)
 
 
-def test_dvl_alone_coasts(rig) -> None:  # type: ignore[no-untyped-def]
-    """The DVL alone (no attitude, no fix): its velocity cannot be put in the earth frame,
-    so the filter coasts; sigma grows; every other sensor goes stale."""
-    _with_filter(rig)
+@pytest.mark.parametrize("dvl_attitude", [True, False], ids=["dvl_attitude", "no_dvl_attitude"])
+def test_dvl_alone(rig, dvl_attitude: bool) -> None:  # type: ignore[no-untyped-def]
+    """The DVL alone (the IMU silent, no fix). The PD0 ensembles carry the DVL's own
+    heading, pitch and roll: the filter dead-reckons on them (issue 14 item 8; the mode
+    stays fused for ``fused_timeout_s`` after the last fix) and the status says the
+    attitude is the DVL's. With ``dvl_attitude: false`` the velocity cannot be put in the
+    earth frame, so the filter coasts. Either way sigma grows and every other sensor
+    goes stale."""
+    _with_filter(rig, "" if dvl_attitude else "  dvl_attitude: false\n")
     r = faults.silence(rig, [
         ("all", 3.0, EVERY),
         ("dvl_alone", 7.0, frozenset({"imu", "usbl", "gps"})),
     ])
     sols = faults.in_phase(r, "dvl_alone", skip_s=0.5)
-    assert len(sols) >= 20 and {d["mode"] for d in sols} == {"coasting"}, {
-        d["mode"] for d in sols
-    }
+    want = "fused" if dvl_attitude else "coasting"
+    assert len(sols) >= 20 and {d["mode"] for d in sols} == {want}, {d["mode"] for d in sols}
     sn = [d["sigma_north_m"] for d in sols]
     assert _non_decreasing(sn) and sn[-1] > sn[0], sn
     st = faults.in_phase(r, "dvl_alone", "status", skip_s=TIMEOUT_S["usbl"] + STATUS_LAG_S)
     assert st and all(_states(d) == {"imu": "stale", "dvl": "ok", "gps": "stale",
                                      "usbl": "stale"} for d in st), [_states(d) for d in st]
-    assert all(d["mode"] == "coasting" for d in st)
+    assert all(d["mode"] == want for d in st)
+    src = {d["counters"]["tracker"]["attitude"]["source"] for d in st}
+    assert src == ({"dvl"} if dvl_attitude else {"imu"}), src
 
 
 def test_usbl_alone_and_all_silent_claim_no_solution(rig) -> None:  # type: ignore[no-untyped-def]
@@ -264,7 +270,9 @@ def test_disk_full_navigation_goes_on(rig, prefilled: bool) -> None:  # type: ig
     cf = r["capture_failed_logged"]
     assert len(cf) == 1 and cf[0]["errno"] == "ENOSPC", cf
     assert r["solutions_after_failure"] >= 10, r
-    assert r["modes_after_failure"] == ["fused"], r
+    # full at start, the failure comes before the filter's start (it waits for a second
+    # USBL fix that agrees with the first): its init solutions are after it
+    assert r["modes_after_failure"] == (["fused", "init"] if prefilled else ["fused"]), r
     cap = r["status_capture_last"]
     assert cap["state"] == "failed" and "ENOSPC" in cap["error"], cap
     assert cap["bytes_dropped"] > 0
