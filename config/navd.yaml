@@ -41,6 +41,9 @@ ports:
     driver: rdi_pd0
     options:
       clock: sensor         # t_valid from the ensemble's RTC ("rx": from arrival)
+      # rtc_offset_s: 0.0   # RTC + this = UTC: an RDI clock set to local time (WinRiver);
+      #                     # `navd import` finds it from the GGA a PD0 file carries
+      # max_ensemble_bytes: 65535  # longer ensemble lengths are refused (resync)
     serial: {baud: 115200, parity: "N", stopbits: 1, bytesize: 8}
     latency_s: 0.0
     timeout_s: 2.0

@@ -59,7 +59,7 @@ def test_the_bound_is_below_the_filter_and_smoothing_lowers_it(demo: A.Setup) ->
 def test_quick_bench_runs() -> None:
     out = subprocess.run(
         [sys.executable, str(ROOT / "bench" / "accuracy.py"), "--quick", "--scenario", "demo",
-         "--draws", "2", "--tov-sweep", "", "--no-varying"],
+         "--draws", "2", "--tov-sweep", "", "--no-varying", "--no-vendors"],
         capture_output=True, text=True, timeout=600, check=True,
     ).stdout
     assert "filter / PCRB (delays)" in out and "zero-delay oracle" in out and "demo" in out
