@@ -43,6 +43,12 @@ def rms(sols: list[Solution], t0: float = 300.0) -> float:
 # ----------------------------------------------------------------------------- item 4
 
 
+
+def sigma_growth(sols: list[Solution]) -> float:
+    """How much the east variance grew from 300 s to the end (the fixes stop at 300 s)."""
+    at = {round(s.t_valid - T0, 1): s for s in sols}
+    return at[599.8].sigma_east_m**2 - at[300.0].sigma_east_m**2  # type: ignore[operator]
+
 def test_ellipse_covariance_axes_and_orientation() -> None:
     f = FusionConfig()
     own = UsblFix(0, 0, 1, 1, 0, 0, 0xF, None, 0, None, sigma_major_m=4.0, sigma_minor_m=1.0,
@@ -157,11 +163,7 @@ def test_ins_heading_sigma_replaces_the_configured_heading_noise() -> None:
     _, plain = run(msgs, **exact)
     _, sig = run(ins, **exact)
 
-    def growth(sols: list[Solution]) -> float:
-        at = {round(s.t_valid - T0, 1): s for s in sols}
-        return at[599.8].sigma_east_m**2 - at[300.0].sigma_east_m**2  # type: ignore[operator]
-
-    assert growth(sig) < 0.2 * growth(plain)
+    assert sigma_growth(sig) < 0.2 * sigma_growth(plain)
 
 
 # ----------------------------------------------------------------------------- item 8
@@ -373,8 +375,4 @@ def test_dvl_sigma_replaces_the_configured_velocity_noise() -> None:
     _, plain = run(msgs, **exact)
     _, sig = run(own, **exact)
 
-    def growth(sols: list[Solution]) -> float:
-        at = {round(s.t_valid - T0, 1): s for s in sols}
-        return at[599.8].sigma_east_m**2 - at[300.0].sigma_east_m**2  # type: ignore[operator]
-
-    assert growth(sig) < 0.1 * growth(plain)
+    assert sigma_growth(sig) < 0.1 * sigma_growth(plain)
