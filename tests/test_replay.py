@@ -8,6 +8,8 @@ import dataclasses
 import hashlib
 import itertools
 import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -245,10 +247,21 @@ def test_nis_summary_printed_when_the_tracker_keeps_one() -> None:
     from navd.replay.cli import _nis_line
 
     assert _nis_line({"filter": {}}) is None  # no "nis": nothing printed
-    assert _nis_line({"nis": {"usbl": {"mean": 2.1, "expected": 2, "count": 54},
-                              "depth": (0.93, 1.0, 2401)}}) == (
-        "  NIS mean / expected (n): usbl 2.10 / 2 (54), depth 0.93 / 1 (2,401)")
+    nis = {"usbl": {"n": 54, "mean": 2.1, "expected": 2.0, "ci95": (1.3, 2.8)},
+           "depth": {"n": 2401, "mean": 1.5, "expected": 1.0, "ci95": (0.94, 1.06)}}
+    assert _nis_line({"nis": nis}) == (
+        "  NIS mean / expected, 95 % interval (n): usbl 2.10 / 2 in [1.30, 2.80] (54), "
+        "depth 1.50 / 1 in [0.94, 1.06] (too high) (2,401)")
     assert _nis_line({"nis": {"usbl": "odd"}}) is None
+
+
+def test_replay_summary_prints_the_filters_nis() -> None:
+    """The real filter's counters, through ``navd replay``'s summary (the shape the line
+    reads is the one FusionTracker.nis_summary returns)."""
+    out = subprocess.run([sys.executable, "-m", "navd", "replay", str(DEMO)],
+                         capture_output=True, text=True, timeout=120, check=True).stderr
+    line = next(x for x in out.splitlines() if "NIS mean" in x)
+    assert " usbl " in line and " depth " in line, line
 
 
 def test_config_given_without_a_mounting_keeps_the_capture_s(tmp_path: Path) -> None:

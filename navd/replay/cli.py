@@ -99,27 +99,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _nis_line(counters: Mapping[str, Any]) -> str | None:
-    """The tracker's per-sensor NIS summary (``counters()["nis"]``: sensor -> mean,
-    expected value, count), if it keeps one."""
+    """The tracker's per-sensor NIS summary (``counters()["nis"]``, what
+    :meth:`~navd.fusion.filter.FusionTracker.nis_summary` returns: sensor -> ``n``,
+    ``mean``, ``expected``, ``ci95``), if it keeps one: a mean outside its 95 % interval is
+    marked, a mis-tuned filter on the user's own data."""
     nis = counters.get("nis")
     if not isinstance(nis, Mapping) or not nis:
         return None
     parts = []
     for sensor, v in nis.items():
-        mean: Any
-        exp: Any
-        n: Any
-        if isinstance(v, Mapping):
-            mean, exp, n = v.get("mean"), v.get("expected"), v.get("count")
-        elif isinstance(v, (tuple, list)) and len(v) == 3:
-            mean, exp, n = v
-        else:
-            continue
         try:
-            parts.append(f"{sensor} {float(mean):.2f} / {float(exp):g} ({int(n):,})")
-        except (TypeError, ValueError):
+            mean, exp, n = float(v["mean"]), float(v["expected"]), int(v["n"])
+            lo, hi = (float(x) for x in v["ci95"])
+        except (TypeError, ValueError, KeyError):
             continue
-    return "  NIS mean / expected (n): " + ", ".join(parts) if parts else None
+        mark = "" if lo <= mean <= hi else (" (too high)" if mean > hi else " (too low)")
+        parts.append(f"{sensor} {mean:.2f} / {exp:g} in [{lo:.2f}, {hi:.2f}]{mark} ({n:,})")
+    return "  NIS mean / expected, 95 % interval (n): " + ", ".join(parts) if parts else None
 
 
 def summary_lines(res: ReplayResult) -> list[str]:
