@@ -89,8 +89,11 @@ class StreamBuffer:
 
     def t_at(self, i: int = 0) -> float:
         """Arrival time of the byte at buffer index ``i``."""
+        times = self._times
+        if len(times) == 1:  # the usual case: the buffer holds one chunk
+            return times[0]
         k = bisect.bisect_right(self._offsets, self._start + i) - 1
-        return self._times[max(k, 0)] if self._times else 0.0
+        return times[max(k, 0)] if times else 0.0
 
     def consume(self, n: int) -> None:
         if n <= 0:
@@ -276,8 +279,7 @@ def iter_lines(
         # find the first terminator
         cr = data.find(b"\r")
         lf = data.find(b"\n")
-        ends = [e for e in (cr, lf) if e >= 0]
-        end = min(ends) if ends else -1
+        end = lf if cr < 0 or 0 <= lf < cr else cr
         if end > max_len or (end < 0 and len(data) > max_len):
             # an overlong run: same cut whether or not the terminator has arrived yet. Cut
             # at the last frame start inside it (so a telegram right after a long run of
@@ -295,10 +297,8 @@ def iter_lines(
         if end < 0:
             buf.line_max = max_len  # no terminator held: nothing to do until one comes
             return
-        t = buf.t_at(0)
         line = bytes(data[:end])
-        if start is not None and line:
-            t = buf.t_at(max(start(line), 0))
+        t = buf.t_at(max(start(line), 0) if start is not None and line else 0)
         buf.consume(end + 1)
         if line:
             yield line, t
