@@ -511,7 +511,14 @@ def parse_fields(
     out: dict[str, Any] = {}
     for (name, conv, nullable), raw in zip(table, fields, strict=False):  # those present
         raw = raw.strip()
-        value = conv(raw) if raw else None
+        if not raw:
+            value = None
+        elif conv is finite_float:  # the commonest field, without a call: inf - inf is NaN
+            value = float(raw)
+            if value - value != 0.0:
+                raise ValueError(f"not a finite number: {raw[:20]!r}")
+        else:
+            value = conv(raw)
         if value is None and not nullable:
             raise ValueError(f"{name} missing")
         out[name] = value
