@@ -12,11 +12,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
-from bench.accuracy import Truth, decode, run_tracker, scenario_of, tracker_config, true_noise
+from bench.accuracy import tracker_config
+from bench.perfect_transit import end_error, exact_config
 from navd.config import FusionConfig
 from navd.fusion.filter import FusionTracker
 from navd.simulate import scenario as sim
@@ -43,12 +43,8 @@ def perfect_transit(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def end_error_fraction(cap: Path, tracker: object) -> float:
-    truth = Truth(cap / "truth.csv")
-    sols = run_tracker(tracker, decode(cap))
-    e = truth.errors_ne(sols)
-    dist = float(np.sum(np.hypot(np.diff(truth.lat) * 6.37e6,
-                                 np.diff(truth.lon) * 6.37e6 * np.cos(truth.lat[1:]))))
-    return float(np.hypot(*e[-1])) / dist
+    err, dist = end_error(cap, tracker)
+    return err / dist
 
 
 def test_perfect_sensors_the_filter_matches_dead_reckoning(perfect_transit: Path) -> None:
@@ -57,13 +53,7 @@ def test_perfect_sensors_the_filter_matches_dead_reckoning(perfect_transit: Path
     assert info["perfect"] is True
     tcfg = tracker_config(info)
     assert end_error_fraction(cap, DeadReckoningTracker(tcfg)) <= 1e-5
-    # told the truth: every noise 0, a calibrated DVL and an aligned heading
-    exact = FusionConfig(
-        **true_noise(scenario_of(cap, info)),
-        scale_sigma0=0.0,
-        heading_bias_sigma0_deg=0.0,
-        heading_drift_sigma0_deg_per_h=0.0,
-    )
+    exact = exact_config(cap, info)  # told the truth
     assert exact.usbl_sigma_floor_m == 0.0 and exact.depth_sigma_m == 0.0
     assert end_error_fraction(cap, FusionTracker(tcfg, exact)) <= 1e-5
     # the shipped tuning: three 1 m fixes cannot move a 1 % scale prior
