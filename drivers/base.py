@@ -476,7 +476,12 @@ def utc_near(tod_us: int, t_ref: float) -> float:
     carries no date takes it from the receive time, midnight rollover either way. Exact in
     integer microseconds."""
     day = math.floor(t_ref / 86_400.0)
-    best = min((day - 1, day, day + 1), key=lambda d: abs(d * 86_400.0 + tod_us / 1e6 - t_ref))
+    s = tod_us / 1e6
+    before = abs((day - 1) * 86_400.0 + s - t_ref)
+    same = abs(day * 86_400.0 + s - t_ref)
+    after = abs((day + 1) * 86_400.0 + s - t_ref)
+    # the nearest; on a tie the earlier day
+    best = day - 1 if before <= same and before <= after else day if same <= after else day + 1
     return (best * _US_PER_DAY + tod_us) / 1e6
 
 
