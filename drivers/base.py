@@ -299,7 +299,7 @@ def iter_lines(
             return
         line = bytes(data[:end])
         t = buf.t_at(max(start(line), 0) if start is not None and line else 0)
-        buf.consume(end + 1)
+        buf.consume(end + 2 if lf == end + 1 else end + 1)  # CR LF at once
         if line:
             yield line, t
     buf.line_max = max_len  # empty
