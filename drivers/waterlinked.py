@@ -549,7 +549,7 @@ def sigma_from_covariance(c: Sequence[float]) -> float | None:
     which bounds every axis's 1-sigma. None when ``c`` is not such a matrix (asymmetric,
     negative variances, not finite, entries beyond :data:`MAX_VARIANCE_M2PS2`)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = c
-    big = max(abs(v) for v in c)
+    big = max(map(abs, c))
     if not big <= MAX_VARIANCE_M2PS2:  # NaN, inf, or absurd (the algebra would overflow)
         return None
     tol = 1e-9 * big
