@@ -503,7 +503,7 @@ def finite_float(s: str) -> float:
 def parse_fields(
     table: Sequence[Field], fields: Sequence[str], required: int | None = None
 ) -> dict[str, Any]:
-    """Apply a field table (STYLE: protocol tables as data) to ``fields`` (stripped).
+    """Apply a field table (the protocol layout as data) to ``fields`` (stripped).
 
     The first ``required`` entries (default: all) must be present; later ones are optional
     (None when absent); extra trailing fields are ignored. An empty field is None. Raises

@@ -156,7 +156,7 @@ def test_capture_counts_as_documented() -> None:
     assert len(of(msgs, DvlEnsemble)) == 60 and d.stats.reasons["pd0.7f79"] == 122
 
 
-def test_worked_example_from_formats_md() -> None:
+def test_worked_example_first_ensemble_of_rdi_withbt() -> None:
     b = _read("RDI_withBT.000")
     assert b[:20].hex(" ") == "7f 7f 43 02 00 07 14 00 4f 00 90 00 1a 01 60 01 a6 01 ec 01"
     assert checksum(b[:579]) == 0x5A55 and b[579:581] == b"\x55\x5a"
