@@ -69,23 +69,23 @@ def _status(s: str) -> str:
 
 
 def _lat(s: str) -> float:
-    v = finite_float(s)
-    if abs(v) > 90.0:
+    v = float(s)
+    if not -90.0 <= v <= 90.0:  # NaN fails every comparison
         raise ValueError(f"latitude {v}")
     return v
 
 
 def _lon(s: str) -> float:
-    v = finite_float(s)
-    if abs(v) > 180.0:
+    v = float(s)
+    if not -180.0 <= v <= 180.0:
         raise ValueError(f"longitude {v}")
     return v
 
 
 def _sigma(s: str) -> float:
-    v = finite_float(s)
-    if v < 0.0:
-        raise ValueError(f"negative sigma {v}")
+    v = float(s)
+    if not 0.0 <= v < math.inf:
+        raise ValueError(f"sigma {v}")
     return v
 
 
