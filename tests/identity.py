@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-UPSTREAM = ROOT.parent / "shared" / "upstream-data"
+from tests.upstream import UPSTREAM  # noqa: E402  (../shared/upstream-data or $NAVD_UPSTREAM_DATA)
+
 GOLDEN = Path(__file__).with_name("identity.json")
 
 #: (path relative to the data folder, driver, options): every file a driver reads
