@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,8 @@ from navd.config import FusionConfig  # noqa: E402
 from navd.fusion.filter import FusionTracker  # noqa: E402
 from navd.tracker import TrackerConfig  # noqa: E402
 
-CAPTURE = ROOT.parent / "shared" / "upstream-data" / "pd0" / "winriver02.PD0"
+CAPTURE = Path(os.environ.get("NAVD_UPSTREAM_DATA") or ROOT.parent / "shared" / "upstream-data"
+               ) / "pd0" / "winriver02.PD0"
 RTC_OFFSET_S = 14426.3  # RTC + this = UTC (docs/real-captures.md)
 
 
