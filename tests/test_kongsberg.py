@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import calendar
 import importlib.util
-import itertools
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -26,6 +25,7 @@ from drivers.messages import (
     UsblRelative,
     UsblShipHeading,
 )
+from tests.chunks import feed_chunks
 from tests.upstream import upstream
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "kongsberg"
@@ -303,12 +303,8 @@ def test_polar_round_trip_on_the_wire(r: int, b: int) -> None:
 
 
 def _feed_chunks(data: bytes, cuts: list[int]) -> tuple[list[Message], dict[str, Any]]:
-    d = KongsbergDecoder(utm_zone=31)
-    out: list[Message] = []
-    bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
-    for a, b in itertools.pairwise(bounds):
-        out += d.feed(data[a:b], T)  # one t_rx: the lines without a time take it
-    return out, d.stats.as_dict()
+    # one t_rx: the lines without a time take it
+    return feed_chunks(lambda: KongsbergDecoder(utm_zone=31), data, cuts, T, step_s=0.0)
 
 
 def test_t_rx_is_arrival_of_first_byte() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import calendar
 import importlib.util
-import itertools
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from drivers import make_decoder
 from drivers.base import nmea_frame
 from drivers.messages import ImuSample, Message
 from drivers.phins import ORDER, PhinsDecoder, encode, encode_sentence
+from tests.chunks import feed_chunks
 from tests.upstream import upstream
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "phins"
@@ -223,12 +223,8 @@ def test_round_trip(s: ImuSample) -> None:
 
 
 def _feed_chunks(data: bytes, cuts: list[int]) -> tuple[list[Message], dict[str, Any]]:
-    d = PhinsDecoder()
-    out: list[Message] = []
-    bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
-    for i, (a, b) in enumerate(itertools.pairwise(bounds)):
-        out += d.feed(data[a:b], T + i)
-    return [replace(m, t_rx=0.0) for m in out], d.stats.as_dict()
+    out, stats = feed_chunks(PhinsDecoder, data, cuts, T)
+    return [replace(m, t_rx=0.0) for m in out], stats
 
 
 @HYP

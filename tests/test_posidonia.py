@@ -23,6 +23,7 @@ from drivers.messages import (
     UsblShipHeading,
 )
 from drivers.posidonia import PosidoniaDecoder, encode
+from tests.chunks import feed_chunks
 from tests.upstream import upstream
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "posidonia"
@@ -481,12 +482,7 @@ def test_round_trip(m: Message) -> None:
 
 
 def _feed_chunks(data: bytes, cuts: list[int], **opts: Any) -> tuple[list[Message], dict]:
-    d = PosidoniaDecoder(**opts)
-    out: list[Message] = []
-    bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
-    for i, (a, b) in enumerate(itertools.pairwise(bounds)):
-        out += d.feed(data[a:b], T + i)
-    return out, d.stats.as_dict()
+    return feed_chunks(lambda: PosidoniaDecoder(**opts), data, cuts, T)
 
 
 def _norm(m: Message) -> Message:

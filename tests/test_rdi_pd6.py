@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from drivers import make_decoder
 from drivers.messages import DvlDistance, DvlEnsemble, DvlVelocity, Message
 from drivers.rdi_pd6 import Pd6Decoder, encode
+from tests.chunks import feed_chunks
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "pd6"
 HYP = settings(max_examples=200, deadline=None)
@@ -390,13 +391,7 @@ def test_round_trip(m: Message) -> None:
 
 
 def _feed_chunks(data: bytes, cuts: list[int], **opts: object) -> tuple[list[Message], dict]:
-    d = Pd6Decoder(**opts)  # type: ignore[arg-type]
-    out: list[Message] = []
-    bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
-    for i, (a, b) in enumerate(itertools.pairwise(bounds)):
-        out += d.feed(data[a:b], T + i)
-    out += d.feed(b"", T + 999)
-    return out, d.stats.as_dict()
+    return feed_chunks(lambda: Pd6Decoder(**opts), data, cuts, T)  # type: ignore[arg-type]
 
 
 @HYP

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import calendar
 import importlib.util
-import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from drivers import make_decoder
 from drivers.base import nmea_frame
 from drivers.messages import Message, UsblFix, UsblNoFix, UsblShipHeading
 from drivers.sonardyne import SonardyneDecoder, encode, encode_psonall
+from tests.chunks import feed_chunks
 from tests.upstream import upstream
 
 FIX = Path(__file__).resolve().parents[1] / "fixtures" / "sonardyne"
@@ -168,12 +168,7 @@ def test_round_trip(m: UsblFix) -> None:
 
 
 def _feed_chunks(data: bytes, cuts: list[int]) -> tuple[list[Message], dict[str, Any]]:
-    d = SonardyneDecoder(utm_zone=31)
-    out: list[Message] = []
-    bounds = [0, *sorted(c % (len(data) + 1) for c in cuts), len(data)]
-    for a, b in itertools.pairwise(bounds):
-        out += d.feed(data[a:b], T)
-    return out, d.stats.as_dict()
+    return feed_chunks(lambda: SonardyneDecoder(utm_zone=31), data, cuts, T, step_s=0.0)
 
 
 @HYP
