@@ -500,6 +500,14 @@ def finite_float(s: str) -> float:
     return v
 
 
+def sigma_float(s: str) -> float:
+    """A standard deviation field: a finite number >= 0 (NaN fails the comparison)."""
+    v = float(s)
+    if not 0.0 <= v < math.inf:
+        raise ValueError(f"not a sigma: {s[:20]!r}")
+    return v
+
+
 def parse_fields(
     table: Sequence[Field], fields: Sequence[str], required: int | None = None
 ) -> dict[str, Any]:

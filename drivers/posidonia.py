@@ -60,6 +60,7 @@ from drivers.base import (
     finite_float,
     nmea_frame,
     parse_fields,
+    sigma_float,
 )
 from drivers.messages import (
     Message,
@@ -191,13 +192,6 @@ PTSAY_FIELDS: tuple[Field, ...] = tuple(
 )
 
 
-def _sigma(s: str) -> float:
-    v = _float(s)
-    if v < 0.0:
-        raise ValueError(f"negative sigma {v}")
-    return v
-
-
 #: $PTSAQ: time, date, beacon, ellipse semi-major / semi-minor (m), major-axis direction
 #: (deg from north), depth sigma (m) [V]
 PTSAQ_FIELDS: tuple[Field, ...] = (
@@ -206,10 +200,10 @@ PTSAQ_FIELDS: tuple[Field, ...] = (
     ("month", _int, False),
     ("year", _int, False),
     ("beacon_id", _int, False),
-    ("sigma_major_m", _sigma, False),
-    ("sigma_minor_m", _sigma, False),
+    ("sigma_major_m", sigma_float, False),
+    ("sigma_minor_m", sigma_float, False),
     ("ellipse_orientation_deg", _float, False),
-    ("sigma_depth_m", _sigma, False),
+    ("sigma_depth_m", sigma_float, False),
 )
 
 #: $PTSAX DATA LEGACY form [M GAPS manualshive p.192]: id, X, Y integer metres

@@ -44,6 +44,7 @@ from drivers.base import (
     nmea_frame,
     parse_fields,
     parse_time_of_day_us,
+    sigma_float,
 )
 from drivers.kongsberg import beacon_number, check_beacon_ids
 from drivers.messages import Message, UsblFix, UsblNoFix, UsblShipHeading
@@ -82,13 +83,6 @@ def _lon(s: str) -> float:
     return v
 
 
-def _sigma(s: str) -> float:
-    v = float(s)
-    if not 0.0 <= v < math.inf:
-        raise ValueError(f"sigma {v}")
-    return v
-
-
 #: $PSONLLD after the address [C whoi_ds sonardyne_usbl.cpp]
 PSONLLD_FIELDS: tuple[Field, ...] = (
     ("time_us", parse_time_of_day_us, True),
@@ -97,10 +91,10 @@ PSONLLD_FIELDS: tuple[Field, ...] = (
     ("lat_deg", _lat, True),
     ("lon_deg", _lon, True),
     ("depth_m", finite_float, True),
-    ("sigma_major_m", _sigma, True),
-    ("sigma_minor_m", _sigma, True),
+    ("sigma_major_m", sigma_float, True),
+    ("sigma_minor_m", sigma_float, True),
     ("ellipse_orientation_deg", finite_float, True),
-    ("sigma_depth_m", _sigma, True),
+    ("sigma_depth_m", sigma_float, True),
 )
 PSONLLD_REQUIRED = 3
 
@@ -118,8 +112,8 @@ PSONALL_FIELDS: tuple[Field, ...] = (
     ("pitch_deg", finite_float, True),
     ("roll_deg", finite_float, True),
     ("velocity", finite_float, True),
-    ("accuracy_m", _sigma, True),
-    ("depth_accuracy_m", _sigma, True),
+    ("accuracy_m", sigma_float, True),
+    ("depth_accuracy_m", sigma_float, True),
 )
 PSONALL_REQUIRED = 3
 
