@@ -614,27 +614,67 @@ def parse_fields(
     The first ``required`` entries (default: all) must be present; later ones are optional
     (None when absent); extra trailing fields are ignored. An empty field is None. Raises
     ValueError on a bad value, a missing field, or None where the table says not nullable.
+
+    Each (table, required) is compiled once into straight-line code (:func:`_field_parser`):
+    the same checks in the same order, without a loop, a tuple unpacking or a call per
+    number field.
     """
-    n = len(fields)
+    key = (id(table), required)
+    parse = _PARSERS.get(key)
+    if parse is None or _PARSERS_OF[key] is not table:
+        if len(_PARSERS) >= 256:  # tables are protocol constants: a few dozen at most
+            _PARSERS.clear()
+            _PARSERS_OF.clear()
+        parse = _PARSERS[key] = _field_parser(tuple(table), required)
+        _PARSERS_OF[key] = table  # keeps the table alive: its id stays its own
+    return parse(fields)
+
+
+_PARSERS: dict[tuple[int, int | None], Callable[[Sequence[str]], dict[str, Any]]] = {}
+_PARSERS_OF: dict[tuple[int, int | None], Sequence[Field]] = {}
+
+
+def _field_parser(
+    table: tuple[Field, ...], required: int | None
+) -> Callable[[Sequence[str]], dict[str, Any]]:
+    """The function :func:`parse_fields` applies for ``table``: generated source, one
+    block per field (number fields inline: ``inf - inf`` is NaN, so one subtraction tells
+    a finite float)."""
     need = len(table) if required is None else required
-    if n < need:
-        raise ValueError(f"{n} fields, need {need}")
-    out: dict[str, Any] = {}
-    for (name, conv, nullable), raw in zip(table, fields, strict=False):  # those present
-        raw = raw.strip()
-        if not raw:
-            value = None
-        elif conv is finite_float:  # the commonest field, without a call: inf - inf is NaN
-            value = float(raw)
-            if value - value != 0.0:
-                raise ValueError(f"not a finite number: {raw[:20]!r}")
+    ns: dict[str, Any] = {}
+    lines = [
+        "def parse(fields):",
+        "    n = len(fields)",
+        f"    if n < {need}:",
+        f"        raise ValueError(f'{{n}} fields, need {need}')",
+        "    out = {}",
+    ]
+    for k, (name, conv, nullable) in enumerate(table):
+        ns[f"_c{k}"] = conv
+        missing = f"raise ValueError({name + ' missing'!r})"
+        if conv is finite_float:
+            value = [
+                "        v = float(raw)",
+                "        if v - v != 0.0:",
+                "            raise ValueError(f'not a finite number: {raw[:20]!r}')",
+            ]
         else:
-            value = conv(raw)
-        if value is None and not nullable:
-            raise ValueError(f"{name} missing")
-        out[name] = value
-    for name, _conv, nullable in table[n:]:  # optional trailing fields left out
-        if not nullable:
-            raise ValueError(f"{name} missing")
-        out[name] = None
-    return out
+            value = [f"        v = _c{k}(raw)"]
+            if not nullable:
+                value += ["        if v is None:", f"            {missing}"]
+        block = [
+            f"    raw = fields[{k}].strip()",
+            "    if raw:",
+            *value,
+            "    else:",
+            f"        {missing}" if not nullable else "        v = None",
+            f"    out[{name!r}] = v",
+        ]
+        if k >= need:  # optional: absent when the sentence stops before it
+            absent = f"        {missing}" if not nullable else f"        out[{name!r}] = None"
+            block = [f"    if n > {k}:", *("    " + b for b in block), "    else:", absent]
+        lines += block
+    lines.append("    return out")
+    exec("\n".join(lines) + "\n", ns)
+    parse: Callable[[Sequence[str]], dict[str, Any]] = ns["parse"]
+    return parse

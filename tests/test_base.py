@@ -11,12 +11,16 @@ from hypothesis import strategies as st
 
 import drivers
 from drivers.base import (
+    Field,
     StreamBuffer,
     fast_new,
+    finite_float,
     iter_lines,
     nmea_checksum,
     nmea_frame,
     nmea_start,
+    parse_fields,
+    sigma_float,
     split_nmea,
 )
 from drivers.messages import DvlEnsemble, DvlWaterProfile
@@ -274,3 +278,58 @@ def test_fast_new_builds_what_the_dataclass_builds_and_takes_groups() -> None:
         fast_new(DvlWaterProfile, groups=["t_rx", ("rest", 3)])  # 7 fields, 4 filled
     with pytest.raises(TypeError, match=r"fast_new groups need a"):  # no slots: nothing to mirror
         fast_new(dataclasses.make_dataclass("Plain", ["a"]), groups=["a"])
+
+
+def _reference_parse_fields(
+    table: list[Field], fields: list[str], required: int | None
+) -> dict[str, Any]:
+    """parse_fields as first written (a loop over the table)."""
+    n = len(fields)
+    need = len(table) if required is None else required
+    if n < need:
+        raise ValueError(f"{n} fields, need {need}")
+    out: dict[str, Any] = {}
+    for (name, conv, nullable), raw in zip(table, fields, strict=False):
+        raw = raw.strip()
+        value = None if not raw else conv(raw)
+        if value is None and not nullable:
+            raise ValueError(f"{name} missing")
+        out[name] = value
+    for name, _conv, nullable in table[n:]:
+        if not nullable:
+            raise ValueError(f"{name} missing")
+        out[name] = None
+    return out
+
+
+def _maybe_none(s: str) -> str | None:
+    return None if s == "x" else s
+
+
+_CONVERTERS = [finite_float, sigma_float, int, str, _maybe_none]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 4), st.booleans()), min_size=1, max_size=6),
+    st.lists(
+        st.sampled_from(["", " ", "1.5", " -2 ", "nan", "inf", "1e999", "x", "7", "abc"]),
+        max_size=8,
+    ),
+    st.integers(-1, 6),
+)
+def test_parse_fields_matches_the_reference(
+    spec: list[tuple[int, bool]], fields: list[str], required: int
+) -> None:
+    """The compiled field parser against the loop it replaced: the same values, or the same
+    error with the same message, for any table, fields and ``required``."""
+    table: list[Field] = [(f"f{k}", _CONVERTERS[c], null) for k, (c, null) in enumerate(spec)]
+    req = None if required < 0 else min(required, len(table))
+
+    def outcome(fn: Any) -> Any:
+        try:
+            return fn(table, fields, req)
+        except ValueError as exc:
+            return ("ValueError", str(exc))
+
+    assert outcome(parse_fields) == outcome(_reference_parse_fields)
