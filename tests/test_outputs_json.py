@@ -269,3 +269,59 @@ def test_any_solution_is_valid_deterministic_json(vals: list[float | None], t: f
     for k in ("lat_deg", "depth_m", "heading_deg"):
         v = d[k]
         assert v is None or (isinstance(v, float) and math.isfinite(v))
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-62_135_596_800.0, 253_402_300_799.0) | st.floats(-1e6, 4e9))
+def test_time_fields_match_datetime_strftime(t: float) -> None:
+    """The time fields built from the date's ordinal are what datetime + strftime print
+    (the way they were first written), to the microsecond, around midnight and in far
+    years; and both raise alike where datetime runs out of years."""
+    from datetime import timedelta
+
+    from navd.outputs.json import _time_fields
+
+    us = round(t * 1_000_000)
+    try:
+        dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
+        want: Any = (dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000)
+    except OverflowError:
+        want = OverflowError
+    try:
+        got: Any = _time_fields(t)
+    except OverflowError:
+        got = OverflowError
+    assert got == want
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=4),
+        lambda inner: st.lists(inner, max_size=3)
+        | st.dictionaries(st.text(max_size=3) | st.integers(-3, 3), inner, max_size=3),
+        max_leaves=12,
+    )
+)
+def test_sanitize_exact_types_first_is_the_same(obj: Any) -> None:
+    """sanitize's short path for the exact built-in types gives what its general path
+    gives (a subclass of dict takes the general one), keys sorted, NaN/inf as None."""
+    class D(dict):  # type: ignore[type-arg]
+        pass
+
+    def wrap(o: Any) -> Any:  # the same structure through the general (isinstance) path
+        if type(o) is dict:
+            return D((k, wrap(v)) for k, v in o.items())
+        if type(o) is list:
+            return [wrap(v) for v in o]
+        return o
+
+    try:
+        want: Any = sanitize(wrap(obj))
+    except TypeError:  # keys 1 and "1" in one dict: both paths sort them alike
+        want = TypeError
+    try:
+        got: Any = sanitize(obj)
+    except TypeError:
+        got = TypeError
+    assert json.dumps(got) == json.dumps(want)

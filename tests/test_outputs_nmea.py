@@ -393,3 +393,26 @@ def test_status_is_the_no_fix_sentences_while_there_is_no_solution(mode: str | N
 @pytest.mark.parametrize("mode", ["fused", "coasting", "dead_reckoning"])
 def test_status_is_nothing_with_a_solution(mode: str) -> None:
     assert NmeaFormatter().status(1.7e9, mode) == []
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-62_135_596_800.0, 253_402_300_799.0) | st.floats(-1e6, 4e9))
+def test_utc_parts_match_datetime(t: float) -> None:
+    """The time of day and date from the date's ordinal are datetime's (as first written:
+    datetime + timedelta, strftime), centisecond rounding across midnight included."""
+    from datetime import timedelta
+
+    from navd.outputs.nmea import _utc_parts
+
+    cs = round(t * 100.0)
+    day, cs_of_day = divmod(cs, 8_640_000)
+    try:
+        dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(days=day, microseconds=cs_of_day * 10_000)
+    except OverflowError:
+        with pytest.raises(OverflowError):
+            _utc_parts(t)
+        return
+    hms, d = _utc_parts(t)
+    assert hms == dt.strftime("%H%M%S.") + f"{cs_of_day % 100:02d}"
+    assert (d.year, d.month, d.day) == (dt.year, dt.month, dt.day)
+    assert f"{d.day:02d}{d.month:02d}{d.year % 100:02d}" == dt.strftime("%d%m%y")

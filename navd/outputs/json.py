@@ -19,9 +19,10 @@ from __future__ import annotations
 import functools
 import json
 import math
+import operator
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import asdict, is_dataclass
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, date, datetime, timedelta
 from typing import Any, ClassVar, TypeVar
 
 from navd.config import OutputConfig
@@ -56,19 +57,32 @@ def _num(x: Any, decimals: int) -> float | None:
     """A finite float rounded to ``decimals``, or None (for None, NaN, +-inf)."""
     if x is None:
         return None
-    v = float(x)
-    if not math.isfinite(v):
+    v = x if type(x) is float else float(x)
+    if v - v != 0.0:  # NaN or an infinity (inf - inf is NaN)
         return None
-    v = round(v, decimals)
-    return v + 0.0  # -0.0 -> 0.0
+    return round(v, decimals) + 0.0  # -0.0 -> 0.0
 
 
 def _time_fields(t_unix: float) -> tuple[str, float]:
     """(ISO-8601 UTC with microseconds and ``Z``, UNIX seconds rounded to 1 us), both
     from the same integer microsecond count so they always agree."""
     us = round(float(t_unix) * 1_000_000)
-    dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
-    return dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000
+    secs, frac = divmod(us, 1_000_000)
+    day, sod = divmod(secs, 86_400)
+    ordinal = _UNIX_EPOCH_ORDINAL + day
+    d = date.fromordinal(ordinal) if 0 < ordinal <= _MAX_ORDINAL else None
+    if d is None or d.year < 1000:  # strftime's own %Y there, or datetime's OverflowError
+        dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
+        return dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000
+    h, rest = divmod(sod, 3600)
+    m, s = divmod(rest, 60)
+    iso = f"{d.year:04d}-{d.month:02d}-{d.day:02d}T{h:02d}:{m:02d}:{s:02d}.{frac:06d}Z"
+    return iso, us / 1_000_000
+
+
+#: ``date(1970, 1, 1).toordinal()``, and the last day a ``date`` holds
+_UNIX_EPOCH_ORDINAL = 719_163
+_MAX_ORDINAL = date.max.toordinal()
 
 
 def sanitize(obj: Any) -> Any:
@@ -78,7 +92,16 @@ def sanitize(obj: Any) -> Any:
     float NaN/inf -> None; numpy scalars/arrays -> Python numbers/lists; dataclasses ->
     their fields; bytes -> hex; anything else -> ``str(obj)``.
     """
-    if obj is None or isinstance(obj, bool | str):
+    t = type(obj)  # the exact types first: the usual ones, without the isinstance chain
+    if t is str or obj is None or t is bool or t is int:
+        return obj
+    if t is float:
+        return obj + 0.0 if obj - obj == 0.0 else None  # inf - inf and NaN are NaN
+    if t is dict:
+        items = [(k if type(k) is str else str(k), sanitize(v)) for k, v in obj.items()]
+        items.sort(key=_first)
+        return dict(items)
+    if isinstance(obj, bool | str):
         return obj
     if isinstance(obj, int):
         return int(obj)
@@ -86,7 +109,7 @@ def sanitize(obj: Any) -> Any:
         return obj + 0.0 if math.isfinite(obj) else None
     if isinstance(obj, Mapping):
         items = [(str(k), sanitize(v)) for k, v in obj.items()]
-        return dict(sorted(items, key=lambda kv: kv[0]))
+        return dict(sorted(items, key=_first))
     if isinstance(obj, list | tuple):
         return [sanitize(v) for v in obj]
     if isinstance(obj, set | frozenset):
@@ -105,10 +128,16 @@ def sanitize(obj: Any) -> Any:
     return str(obj)
 
 
+_first = operator.itemgetter(0)
+
+
 def dumps(obj: Mapping[str, Any]) -> bytes:
     """Compact, strict JSON (no NaN) + ``\\n``, as UTF-8 bytes."""
-    text = json.dumps(obj, allow_nan=False, ensure_ascii=False, separators=(",", ":"))
-    return text.encode("utf-8") + b"\n"
+    return _ENCODE(obj).encode("utf-8") + b"\n"
+
+
+#: ``json.dumps`` with these options, its encoder made once (not per datagram)
+_ENCODE = json.JSONEncoder(allow_nan=False, ensure_ascii=False, separators=(",", ":")).encode
 
 
 class JsonFormatter:

@@ -23,9 +23,10 @@ quality and HDOP conventions are documented in ``docs/nmea-output.md``. In short
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Iterable, Mapping
-from datetime import UTC, datetime, timedelta
+from datetime import date
 from typing import Any, ClassVar
 
 from drivers.base import nmea_frame
@@ -83,18 +84,28 @@ def _bounded(x: float | None, limit: float) -> float | None:
     return v if v is not None and abs(v) < limit else None
 
 
-def _utc_parts(t_unix: float) -> tuple[str, datetime]:
-    """(``hhmmss.ss``, datetime of the rounded time) from UNIX seconds.
+@functools.lru_cache(maxsize=8)
+def _utc_parts(t_unix: float) -> tuple[str, date]:
+    """(``hhmmss.ss``, date of the rounded time) from UNIX seconds (each sentence of a
+    solution asks again: kept for the last few times).
 
     Rounded to centiseconds in integers first, so the time and the date always agree
     (23:59:59.996 -> 000000.00 of the next day)."""
     cs = round(t_unix * 100.0)
     day, cs_of_day = divmod(cs, 8_640_000)
-    dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(days=day, microseconds=cs_of_day * 10_000)
+    ordinal = _UNIX_EPOCH_ORDINAL + day
+    if not 0 < ordinal <= _MAX_ORDINAL:  # as datetime arithmetic beyond its range raises
+        raise OverflowError("date value out of range")
+    d = date.fromordinal(ordinal)
     sec, cc = divmod(cs_of_day, 100)
     h, rest = divmod(sec, 3600)
     m, s = divmod(rest, 60)
-    return f"{h:02d}{m:02d}{s:02d}.{cc:02d}", dt
+    return f"{h:02d}{m:02d}{s:02d}.{cc:02d}", d
+
+
+#: ``date(1970, 1, 1).toordinal()``, and the last day a ``date`` holds
+_UNIX_EPOCH_ORDINAL = 719_163
+_MAX_ORDINAL = date.max.toordinal()
 
 
 def _sog_cog(sol: Solution) -> tuple[float | None, float | None]:
@@ -281,7 +292,7 @@ class NmeaFormatter:
                     *self._position(sol, d),
                     fmt_fixed(None if sog is None else sog * MPS_TO_KNOTS, 2),
                     _fmt_angle360(cog, 1),
-                    dt.strftime("%d%m%y"),
+                    f"{dt.day:02d}{dt.month:02d}{dt.year % 100:02d}",
                     "",  # magnetic variation
                     "",
                     "E" if valid else "N",  # FAA mode: estimated (dead reckoning)
