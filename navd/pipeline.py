@@ -202,6 +202,15 @@ class Pipeline:
         s.on_chunk(len(data), t_rx)
         dec = self.decoders[port]
         msgs = dec.feed(data, t_rx)
+        if msgs or self._on_error:
+            self._decoded(port, s, dec, msgs, t_rx)
+        return msgs
+
+    def _decoded(
+        self, port: str, s: Any, dec: Decoder, msgs: list[Message], t_rx: float
+    ) -> None:
+        """After a chunk's decoding: its messages into the health and to the listeners,
+        the decoder's new errors to theirs."""
         if msgs:
             s.on_messages(len(msgs), t_rx)
             m = msgs[-1]  # the newest message: how far its sensor's clock is from ours
@@ -217,7 +226,32 @@ class Pipeline:
                 n, self._errors[port] = errs - self._errors[port], errs
                 for hook in self._on_error:
                     hook(port, t_rx, n)
-        return msgs
+
+    def feed_run(self, port: str, chunks: Iterable[tuple[bytes, float]]) -> list[Solution]:
+        """Consecutive chunks of one port, ``(data, t_rx)`` in arrival order, in one call:
+        exactly a :meth:`feed` per chunk, without the call per chunk (for a replay, which
+        reads a port's chunks in runs between other ports'). Each chunk still goes to the
+        decoder and then its messages to the tracker before the next chunk: a message's
+        ``t_rx`` is its first byte's chunk's, the health counts it at the chunk that
+        completed it, and a solution's outputs (the sensors' ages in the JSON) see the
+        feed where a per-chunk feed would have it (``tests/test_pipeline.py`` pins it)."""
+        s = self.health.sensors[port]
+        dec = self.decoders[port]
+        feed, on_chunk, track = dec.feed, s.on_chunk, self.track
+        errors = bool(self._on_error)
+        out: list[Solution] = []
+        for data, t_rx in chunks:
+            if self.now is None or t_rx > self.now:
+                self.now = t_rx
+            if self.assume_open and s.port_state != "open":
+                self.health.on_port_state(port, "open", t_rx)
+            on_chunk(len(data), t_rx)
+            msgs = feed(data, t_rx)
+            if msgs or errors:
+                self._decoded(port, s, dec, msgs, t_rx)
+            for msg in msgs:
+                out += track(port, msg)
+        return out
 
     def track(self, port: str, msg: Message) -> list[Solution]:
         """One message (in arrival order) -> the solutions it produces, each formatted for

@@ -268,3 +268,59 @@ def test_clock_is_monotonic_utc() -> None:
     m = time.monotonic_ns()
     assert abs(c.now_ns() - (m + c.offset_ns)) < 5_000_000
     assert Clock(offset_ns=0).now_ns() < 10**18  # monotonic seconds since boot, not 1970
+
+
+def test_feed_run_is_feeding_chunk_by_chunk(tmp_path: Path) -> None:
+    """A port's consecutive chunks fed in one call (Pipeline.feed_run) against a feed per
+    chunk, the frames cut into pieces with times of their own (so a message's t_rx is its
+    first byte's chunk's), bad bytes in between, the fusion filter and both targets: the
+    same messages with the same t_rx, hooks, solutions, output bytes, health and stats."""
+    from navd.pipeline import Listener
+
+    config = make_config(tmp_path, extra="")
+    rng = random.Random(7)
+    # each port's bytes of every 0.3 s, cut anywhere (a chunk ends one frame and starts
+    # the next, a run completes several messages), garbage now and then, a time per chunk
+    windows: dict[tuple[int, str], list[tuple[bytes, float]]] = {}
+    for port, data, t in frames(6.0):
+        windows.setdefault((int((t - T0) / 0.3), port), []).append((data, t))
+    chunked: list[tuple[str, bytes, float]] = []
+    for (_w, port), parts in sorted(windows.items()):
+        blob = b"".join(d for d, _ in parts)
+        if rng.random() < 0.1:
+            blob = blob[:7] + b"\x7f\x7f\xff$GPGGA,*00\r\n" + blob[7:]  # garbage
+        cuts = sorted(rng.sample(range(1, len(blob)), k=min(6, len(blob) - 1)))
+        t0 = parts[0][1]
+        for k, (a, b) in enumerate(itertools.pairwise([0, *cuts, len(blob)])):
+            chunked.append((port, blob[a:b], t0 + 0.01 * k))
+
+    class Record(Listener):
+        def __init__(self) -> None:
+            self.seen: list[tuple[object, ...]] = []
+
+        def on_messages(self, port: str, t_rx: float, msgs: list[object]) -> None:
+            self.seen.append(("messages", port, t_rx, tuple(msgs)))
+
+        def on_solution(self, sol: Solution, outputs: list[tuple[str, bytes]]) -> None:
+            self.seen.append(("solution", sol, tuple(outputs)))
+
+        def on_error(self, port: str, t_rx: float, n: int) -> None:
+            self.seen.append(("error", port, t_rx, n))
+
+    def outcome(batched: bool) -> tuple[object, ...]:
+        p, rec = Pipeline(config), Record()
+        p.add_listener(rec)
+        sols = []
+        if batched:
+            for port, run_ in itertools.groupby(chunked, key=lambda c: c[0]):
+                sols += p.feed_run(port, [(data, t) for _, data, t in run_])
+        else:
+            for port, data, t in chunked:
+                sols += p.feed(port, data, t)
+        stats = {n: d.stats.as_dict() for n, d in p.decoders.items()}
+        return sols, rec.seen, p.health.summary(p.now or 0.0), stats, p.counters()
+
+    want = outcome(batched=False)
+    assert any(kind == "error" for kind, *_ in want[1])  # the garbage was counted
+    assert sum(1 for kind, *_ in want[1] if kind == "solution") >= 25
+    assert outcome(batched=True) == want
