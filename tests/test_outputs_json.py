@@ -325,3 +325,29 @@ def test_sanitize_exact_types_first_is_the_same(obj: Any) -> None:
     except TypeError:
         got = TypeError
     assert json.dumps(got) == json.dumps(want)
+
+
+_maybe = st.none() | st.floats(allow_nan=True, allow_infinity=True) | st.floats(-1e3, 1e3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(0.0, 4e9), _maybe, _maybe, _maybe, _maybe, _maybe, _maybe, _maybe,
+    st.none() | st.tuples(_maybe, _maybe, _maybe), _maybe,
+    st.sampled_from(["init", "fused", "dead_reckoning", "coasting", "no_fix"]),
+    st.none() | st.text(max_size=6),
+    st.none() | st.dictionaries(st.text(max_size=4), st.dictionaries(
+        st.sampled_from(["state", "age_s"]), st.none() | st.floats() | st.text(max_size=3)),
+        max_size=4),
+)  # fmt: skip
+def test_solution_bytes_are_dumps_of_the_dict(
+    t: float, lat: Any, lon: Any, depth: Any, h: Any, sn: Any, se: Any, roll: Any,
+    vel: Any, geoid: Any, mode: str, source: str | None, sensors: Any,
+) -> None:  # fmt: skip
+    """The solution datagram written directly is ``dumps(solution_dict(...))``: any
+    numbers (None, NaN, infinities, -0.0), any source (escaped), any sensors."""
+    sol = Solution(t, lat, lon, depth, h, sn, se, sn, roll, roll, roll, vel, geoid, mode)
+    fmt = JsonFormatter(source=source)
+    assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))
+    fmt.source = "other"  # the kept head follows the source
+    assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))

@@ -131,6 +131,12 @@ def sanitize(obj: Any) -> Any:
 _first = operator.itemgetter(0)
 
 
+def _num_text(x: Any, decimals: int) -> str:
+    """``_num(x, decimals)`` as ``json`` prints it: ``null`` or the float's repr."""
+    v = _num(x, decimals)
+    return "null" if v is None else repr(v)
+
+
 def dumps(obj: Mapping[str, Any]) -> bytes:
     """Compact, strict JSON (no NaN) + ``\\n``, as UTF-8 bytes."""
     return _ENCODE(obj).encode("utf-8") + b"\n"
@@ -160,6 +166,7 @@ class JsonFormatter:
         self.source = source
         #: the largest status datagram (bytes): a report is split into parts below it
         self.max_datagram_bytes = max_datagram_bytes
+        self._head_of: tuple[str | None, str] | None = None
 
     @classmethod
     def from_config(cls, target: OutputConfig, source: str | None = None) -> JsonFormatter:
@@ -202,8 +209,41 @@ class JsonFormatter:
 
     def solution(self, sol: Solution, sensors: Mapping[str, Any] | None = None) -> bytes:
         """One solution datagram. ``sensors``: per-sensor health summary from the daemon,
-        e.g. ``{"dvl": {"state": "ok", "age_s": 0.2}}`` (any JSON-able values)."""
-        return dumps(self.solution_dict(sol, sensors))
+        e.g. ``{"dvl": {"state": "ok", "age_s": 0.2}}`` (any JSON-able values).
+
+        The bytes of ``dumps(solution_dict(sol, sensors))``, written directly: the fixed
+        keys as text, each number as ``json`` prints it (``float.__repr__``), the sensors
+        through the encoder (``tests/test_outputs_json.py`` pins the two equal)."""
+        iso, unix = _time_fields(sol.t_valid)
+        vel = sol.vel_ned_mps if sol.vel_ned_mps is not None else (None, None, None)
+        num = _num_text
+        text = "".join((
+            self._head, iso, '","t_valid_unix":', repr(unix), ',"mode":',
+            _ENCODE(sol.mode), ',"lat_deg":', num(sol.lat_deg, DEC_LATLON),
+            ',"lon_deg":', num(sol.lon_deg, DEC_LATLON), ',"depth_m":', num(sol.depth_m, DEC_M),
+            ',"height_ellipsoid_m":', num(sol.height_ellipsoid_m, DEC_M),
+            ',"geoid_sep_m":', num(sol.geoid_sep_m, DEC_M),
+            ',"sigma_north_m":', num(sol.sigma_north_m, DEC_M),
+            ',"sigma_east_m":', num(sol.sigma_east_m, DEC_M),
+            ',"sigma_down_m":', num(sol.sigma_down_m, DEC_M),
+            ',"roll_deg":', num(sol.roll_deg, DEC_DEG),
+            ',"pitch_deg":', num(sol.pitch_deg, DEC_DEG),
+            ',"heading_deg":', num(sol.heading_deg, DEC_DEG),
+            ',"vel_north_mps":', num(vel[0], DEC_MPS), ',"vel_east_mps":', num(vel[1], DEC_MPS),
+            ',"vel_down_mps":', num(vel[2], DEC_MPS),
+            ',"sensors":', _ENCODE(sanitize(sensors or {})), "}\n",
+        ))  # fmt: skip
+        return text.encode("utf-8")
+
+    @property
+    def _head(self) -> str:
+        """The solution datagram's text up to its time (the same for every solution of
+        one ``source``: kept)."""
+        kept = self._head_of
+        if kept is None or kept[0] != self.source:
+            head = _ENCODE(self._header("solution", 0.0))
+            kept = self._head_of = (self.source, head[: head.index('"t_valid":"') + 11])
+        return kept[1]
 
     def status_dict(
         self,

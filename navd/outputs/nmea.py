@@ -196,6 +196,7 @@ class NmeaFormatter:
         #: False: no GGA while there is no position (gpsd 3.22 then reports no flicker
         #: after a no-fix period: docs/nmea-output.md)
         self.no_fix_gga = bool(no_fix_gga)
+        self._kept_position: tuple[tuple[Any, ...], list[str]] | None = None
 
     # ------------------------------------------------------------------ helpers
 
@@ -219,6 +220,16 @@ class NmeaFormatter:
         return nmea_frame(",".join([self.talker + kind, *fields]))
 
     def _position(self, sol: Solution, decimals: int) -> list[str]:
+        """The four position fields (GGA and RMC of one solution share them: kept)."""
+        key = (sol.lat_deg, sol.lon_deg, sol.mode, decimals)
+        kept = self._kept_position
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        fields = self._position_fields(sol, decimals)
+        self._kept_position = (key, fields)
+        return fields
+
+    def _position_fields(self, sol: Solution, decimals: int) -> list[str]:
         if self.quality(sol) == 0:
             return ["", "", "", ""]
         assert sol.lat_deg is not None and sol.lon_deg is not None
