@@ -2,8 +2,8 @@
 
 Run from the repo root::
 
-    .venv/bin/python bench/drivers.py            # all drivers + the dolfyn comparison
-    .venv/bin/python bench/drivers.py --no-dolfyn --runs 7
+    .venv/bin/python bench/bench_drivers.py            # all drivers + the dolfyn comparison
+    .venv/bin/python bench/bench_drivers.py --no-dolfyn --runs 7
 
 Method: each fixture's bytes (repeated up to >= 256 kB so that small text fixtures time
 meaningfully) are fed to a fresh decoder in 4096-byte chunks, as serial reads would come;
@@ -14,8 +14,10 @@ as skipped with the reason.
 PD0 is also timed on a synthetic capture made with ``drivers.rdi_pd0.encode_ensemble``
 (20-cell water profile + bottom track per ensemble), and dolfyn (the reference reader,
 run in its own venv ``/tmp/dolfyn-venv`` through a subprocess; created if missing) reads
-the same files. Goals: PD0 >= 20,000 ensembles/s with a 20-cell profile and >= 10x dolfyn;
-every decoder >= 50,000 frames/s.
+the same files. Goals (issue 23): PD0 >= 20x dolfyn in the same run; every other
+decoder >= 100,000 frames/s. ``frames/s`` is wall time, ``CPU frames/s`` process time
+(on a machine shared with other jobs the CPU figure is the one to read; a side-by-side
+comparison of two checkouts is ``--ab``-style interleaving, see docs/performance.md).
 """
 
 from __future__ import annotations
@@ -62,6 +64,9 @@ TABLE: list[tuple[str, list[str], dict[str, Any]]] = [
 _NOT_DATA = (".md", ".py", ".json", ".chk", ".yaml", ".yml", ".pyc")  # .jsonl is data
 CHUNK = 4096
 MIN_BYTES = 256 * 1024
+#: issue 23's goals: every decoder but PD0 (frames/s), PD0 against dolfyn (ratio)
+GOAL_FPS = 100_000
+GOAL_PD0_RATIO = 20.0
 DOLFYN_VENV = Path("/tmp/dolfyn-venv")
 DOLFYN_PIP = ["dolfyn", "numpy<2", "pandas<2.2", "xarray<2024.7", "scipy<1.14"]
 
@@ -121,7 +126,12 @@ def bench_all(runs: int) -> None:
             _row(name, "-", "-", "-", "-", "-", f"failed: {type(exc).__name__}: {exc}")
             continue
         fps, cfps = frames / wall, frames / cpu if cpu else float("inf")
-        goal = "OK" if max(fps, cfps) >= 50_000 else "below the 50k frames/s goal"
+        if name == "rdi_pd0":
+            goal = "its goal: against dolfyn, below"
+        elif max(fps, cfps) >= GOAL_FPS:
+            goal = "OK"
+        else:
+            goal = f"below the {GOAL_FPS // 1000}k frames/s goal"
         note = f"{goal}; {reps} x {len(files)} file(s)"
         _row(name, str(len(data)), str(frames), f"{fps:.0f}", f"{len(data) / wall / 1e6:.2f}",
              f"{cfps:.0f}", note)  # fmt: skip
@@ -230,8 +240,8 @@ def bench_pd0(runs: int, with_dolfyn: bool) -> None:
                 ratio = max(rate / d_rate, crate / d_crate)
             else:
                 d_s, r_s, ratio = "n/a", "n/a", None
-            ok = max(rate, crate) >= 20_000 and (ratio is None or ratio >= 10)
-            goal = "OK" if ok else "below goal (>= 20k ens/s, >= 10x dolfyn)"
+            ok = ratio is not None and ratio >= GOAL_PD0_RATIO
+            goal = "OK" if ok else f"below goal (>= {GOAL_PD0_RATIO:g}x dolfyn)"
             print(f"{label:32} {frames:>5} {rate:6.0f} | {crate:6.0f} {d_s:>13} {r_s:>11}  {goal}")
 
 
