@@ -269,3 +269,85 @@ def test_any_solution_is_valid_deterministic_json(vals: list[float | None], t: f
     for k in ("lat_deg", "depth_m", "heading_deg"):
         v = d[k]
         assert v is None or (isinstance(v, float) and math.isfinite(v))
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-62_135_596_800.0, 253_402_300_799.0) | st.floats(-1e6, 4e9))
+def test_time_fields_match_datetime_strftime(t: float) -> None:
+    """The time fields built from the date's ordinal are what datetime + strftime print
+    (the way they were first written), to the microsecond, around midnight and in far
+    years; and both raise alike where datetime runs out of years."""
+    from datetime import timedelta
+
+    from navd.outputs.json import _time_fields
+
+    us = round(t * 1_000_000)
+    try:
+        dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
+        want: Any = (dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000)
+    except OverflowError:
+        want = OverflowError
+    try:
+        got: Any = _time_fields(t)
+    except OverflowError:
+        got = OverflowError
+    assert got == want
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=4),
+        lambda inner: st.lists(inner, max_size=3)
+        | st.dictionaries(st.text(max_size=3) | st.integers(-3, 3), inner, max_size=3),
+        max_leaves=12,
+    )
+)
+def test_sanitize_exact_types_first_is_the_same(obj: Any) -> None:
+    """sanitize's short path for the exact built-in types gives what its general path
+    gives (a subclass of dict takes the general one), keys sorted, NaN/inf as None."""
+    class D(dict):  # type: ignore[type-arg]
+        pass
+
+    def wrap(o: Any) -> Any:  # the same structure through the general (isinstance) path
+        if type(o) is dict:
+            return D((k, wrap(v)) for k, v in o.items())
+        if type(o) is list:
+            return [wrap(v) for v in o]
+        return o
+
+    try:
+        want: Any = sanitize(wrap(obj))
+    except TypeError:  # keys 1 and "1" in one dict: both paths sort them alike
+        want = TypeError
+    try:
+        got: Any = sanitize(obj)
+    except TypeError:
+        got = TypeError
+    assert json.dumps(got) == json.dumps(want)
+
+
+_maybe = st.none() | st.floats(allow_nan=True, allow_infinity=True) | st.floats(-1e3, 1e3)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(0.0, 4e9), _maybe, _maybe, _maybe, _maybe, _maybe, _maybe, _maybe,
+    st.none() | st.tuples(_maybe, _maybe, _maybe), _maybe,
+    st.sampled_from(["init", "fused", "dead_reckoning", "coasting", "no_fix"]),
+    st.none() | st.text(max_size=6),
+    st.none() | st.dictionaries(st.text(max_size=4), st.dictionaries(
+        st.sampled_from(["state", "age_s"]), st.none() | st.floats() | st.text(max_size=3)),
+        max_size=4),
+)  # fmt: skip
+def test_solution_bytes_are_dumps_of_the_dict(
+    t: float, lat: Any, lon: Any, depth: Any, h: Any, sn: Any, se: Any, roll: Any,
+    vel: Any, geoid: Any, mode: str, source: str | None, sensors: Any,
+) -> None:  # fmt: skip
+    """The solution datagram written directly is ``dumps(solution_dict(...))``: any
+    numbers (None, NaN, infinities, -0.0), any source (escaped), any sensors."""
+    sol = Solution(t, lat, lon, depth, h, sn, se, sn, roll, roll, roll, vel, geoid, mode)
+    fmt = JsonFormatter(source=source)
+    assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))
+    fmt.source = "other"  # the kept head follows the source
+    assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))

@@ -19,9 +19,10 @@ from __future__ import annotations
 import functools
 import json
 import math
+import operator
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import asdict, is_dataclass
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, date, datetime, timedelta
 from typing import Any, ClassVar, TypeVar
 
 from navd.config import OutputConfig
@@ -56,19 +57,32 @@ def _num(x: Any, decimals: int) -> float | None:
     """A finite float rounded to ``decimals``, or None (for None, NaN, +-inf)."""
     if x is None:
         return None
-    v = float(x)
-    if not math.isfinite(v):
+    v = x if type(x) is float else float(x)
+    if v - v != 0.0:  # NaN or an infinity (inf - inf is NaN)
         return None
-    v = round(v, decimals)
-    return v + 0.0  # -0.0 -> 0.0
+    return round(v, decimals) + 0.0  # -0.0 -> 0.0
 
 
 def _time_fields(t_unix: float) -> tuple[str, float]:
     """(ISO-8601 UTC with microseconds and ``Z``, UNIX seconds rounded to 1 us), both
     from the same integer microsecond count so they always agree."""
     us = round(float(t_unix) * 1_000_000)
-    dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
-    return dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000
+    secs, frac = divmod(us, 1_000_000)
+    day, sod = divmod(secs, 86_400)
+    ordinal = _UNIX_EPOCH_ORDINAL + day
+    d = date.fromordinal(ordinal) if 0 < ordinal <= _MAX_ORDINAL else None
+    if d is None or d.year < 1000:  # strftime's own %Y there, or datetime's OverflowError
+        dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=us)
+        return dt.strftime("%Y-%m-%dT%H:%M:%S.%fZ"), us / 1_000_000
+    h, rest = divmod(sod, 3600)
+    m, s = divmod(rest, 60)
+    iso = f"{d.year:04d}-{d.month:02d}-{d.day:02d}T{h:02d}:{m:02d}:{s:02d}.{frac:06d}Z"
+    return iso, us / 1_000_000
+
+
+#: ``date(1970, 1, 1).toordinal()``, and the last day a ``date`` holds
+_UNIX_EPOCH_ORDINAL = 719_163
+_MAX_ORDINAL = date.max.toordinal()
 
 
 def sanitize(obj: Any) -> Any:
@@ -78,7 +92,16 @@ def sanitize(obj: Any) -> Any:
     float NaN/inf -> None; numpy scalars/arrays -> Python numbers/lists; dataclasses ->
     their fields; bytes -> hex; anything else -> ``str(obj)``.
     """
-    if obj is None or isinstance(obj, bool | str):
+    t = type(obj)  # the exact types first: the usual ones, without the isinstance chain
+    if t is str or obj is None or t is bool or t is int:
+        return obj
+    if t is float:
+        return obj + 0.0 if obj - obj == 0.0 else None  # inf - inf and NaN are NaN
+    if t is dict:
+        items = [(k if type(k) is str else str(k), sanitize(v)) for k, v in obj.items()]
+        items.sort(key=_first)
+        return dict(items)
+    if isinstance(obj, bool | str):
         return obj
     if isinstance(obj, int):
         return int(obj)
@@ -86,7 +109,7 @@ def sanitize(obj: Any) -> Any:
         return obj + 0.0 if math.isfinite(obj) else None
     if isinstance(obj, Mapping):
         items = [(str(k), sanitize(v)) for k, v in obj.items()]
-        return dict(sorted(items, key=lambda kv: kv[0]))
+        return dict(sorted(items, key=_first))
     if isinstance(obj, list | tuple):
         return [sanitize(v) for v in obj]
     if isinstance(obj, set | frozenset):
@@ -105,10 +128,22 @@ def sanitize(obj: Any) -> Any:
     return str(obj)
 
 
+_first = operator.itemgetter(0)
+
+
+def _num_text(x: Any, decimals: int) -> str:
+    """``_num(x, decimals)`` as ``json`` prints it: ``null`` or the float's repr."""
+    v = _num(x, decimals)
+    return "null" if v is None else repr(v)
+
+
 def dumps(obj: Mapping[str, Any]) -> bytes:
     """Compact, strict JSON (no NaN) + ``\\n``, as UTF-8 bytes."""
-    text = json.dumps(obj, allow_nan=False, ensure_ascii=False, separators=(",", ":"))
-    return text.encode("utf-8") + b"\n"
+    return _ENCODE(obj).encode("utf-8") + b"\n"
+
+
+#: ``json.dumps`` with these options, its encoder made once (not per datagram)
+_ENCODE = json.JSONEncoder(allow_nan=False, ensure_ascii=False, separators=(",", ":")).encode
 
 
 class JsonFormatter:
@@ -131,6 +166,7 @@ class JsonFormatter:
         self.source = source
         #: the largest status datagram (bytes): a report is split into parts below it
         self.max_datagram_bytes = max_datagram_bytes
+        self._head_of: tuple[str | None, str] | None = None
 
     @classmethod
     def from_config(cls, target: OutputConfig, source: str | None = None) -> JsonFormatter:
@@ -174,8 +210,41 @@ class JsonFormatter:
     def solution(self, sol: Solution, sensors: Mapping[str, Any] | None = None,
                  ship: ShipPose | None = None) -> bytes:
         """One solution datagram. ``sensors``: per-sensor health summary from the daemon,
-        e.g. ``{"dvl": {"state": "ok", "age_s": 0.2}}`` (any JSON-able values)."""
-        return dumps(self.solution_dict(sol, sensors))
+        e.g. ``{"dvl": {"state": "ok", "age_s": 0.2}}`` (any JSON-able values).
+
+        The bytes of ``dumps(solution_dict(sol, sensors))``, written directly: the fixed
+        keys as text, each number as ``json`` prints it (``float.__repr__``), the sensors
+        through the encoder (``tests/test_outputs_json.py`` pins the two equal)."""
+        iso, unix = _time_fields(sol.t_valid)
+        vel = sol.vel_ned_mps if sol.vel_ned_mps is not None else (None, None, None)
+        num = _num_text
+        text = "".join((
+            self._head, iso, '","t_valid_unix":', repr(unix), ',"mode":',
+            _ENCODE(sol.mode), ',"lat_deg":', num(sol.lat_deg, DEC_LATLON),
+            ',"lon_deg":', num(sol.lon_deg, DEC_LATLON), ',"depth_m":', num(sol.depth_m, DEC_M),
+            ',"height_ellipsoid_m":', num(sol.height_ellipsoid_m, DEC_M),
+            ',"geoid_sep_m":', num(sol.geoid_sep_m, DEC_M),
+            ',"sigma_north_m":', num(sol.sigma_north_m, DEC_M),
+            ',"sigma_east_m":', num(sol.sigma_east_m, DEC_M),
+            ',"sigma_down_m":', num(sol.sigma_down_m, DEC_M),
+            ',"roll_deg":', num(sol.roll_deg, DEC_DEG),
+            ',"pitch_deg":', num(sol.pitch_deg, DEC_DEG),
+            ',"heading_deg":', num(sol.heading_deg, DEC_DEG),
+            ',"vel_north_mps":', num(vel[0], DEC_MPS), ',"vel_east_mps":', num(vel[1], DEC_MPS),
+            ',"vel_down_mps":', num(vel[2], DEC_MPS),
+            ',"sensors":', _ENCODE(sanitize(sensors or {})), "}\n",
+        ))  # fmt: skip
+        return text.encode("utf-8")
+
+    @property
+    def _head(self) -> str:
+        """The solution datagram's text up to its time (the same for every solution of
+        one ``source``: kept)."""
+        kept = self._head_of
+        if kept is None or kept[0] != self.source:
+            head = _ENCODE(self._header("solution", 0.0))
+            kept = self._head_of = (self.source, head[: head.index('"t_valid":"') + 11])
+        return kept[1]
 
     def status_dict(
         self,
