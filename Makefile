@@ -24,8 +24,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check navd drivers tests bench
 	$(BIN)/mypy
 
+# every test, in two runs: the unit and property tests on both cores (pytest-xdist), then
+# the e2e tests alone and serially (their timing asserts measure this machine's load
+# against a control taken beside them: a second worker would be that load); both always
+# run, and either failing fails the target
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q
+	s=0; $(BIN)/python -m pytest -q -m "not e2e" -n 2 || s=1; \
+	$(BIN)/python -m pytest -q -m e2e || s=1; exit $$s
 
 test: lint unit
 
