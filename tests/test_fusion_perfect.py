@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bench.accuracy import tracker_config
+from bench.accuracy import decode, tracker_config
 from bench.perfect_transit import end_error, exact_config
 from navd.config import FusionConfig
 from navd.fusion.filter import FusionTracker
@@ -42,8 +42,8 @@ def perfect_transit(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def end_error_fraction(cap: Path, tracker: object) -> float:
-    err, dist = end_error(cap, tracker)
+def end_error_fraction(cap: Path, tracker: object, msgs: list[object]) -> float:
+    err, dist = end_error(cap, tracker, msgs)
     return err / dist
 
 
@@ -52,9 +52,10 @@ def test_perfect_sensors_the_filter_matches_dead_reckoning(perfect_transit: Path
     info = yaml.safe_load((cap / "sim-info.yaml").read_text())
     assert info["perfect"] is True
     tcfg = tracker_config(info)
-    assert end_error_fraction(cap, DeadReckoningTracker(tcfg)) <= 1e-5
+    msgs = decode(cap)  # the capture's messages (frozen), decoded once for the three
+    assert end_error_fraction(cap, DeadReckoningTracker(tcfg), msgs) <= 1e-5
     exact = exact_config(cap, info)  # told the truth
     assert exact.usbl_sigma_floor_m == 0.0 and exact.depth_sigma_m == 0.0
-    assert end_error_fraction(cap, FusionTracker(tcfg, exact)) <= 1e-5
+    assert end_error_fraction(cap, FusionTracker(tcfg, exact), msgs) <= 1e-5
     # the shipped tuning: three 1 m fixes cannot move a 1 % scale prior
-    assert end_error_fraction(cap, FusionTracker(tcfg, FusionConfig())) <= 1e-5
+    assert end_error_fraction(cap, FusionTracker(tcfg, FusionConfig()), msgs) <= 1e-5
