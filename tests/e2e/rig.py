@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -112,6 +112,10 @@ def gga_frame(t: float, lat_deg: float | None = None, lon_deg: float | None = No
 
 
 RATES_HZ = {"imu": 50.0, "dvl": 5.0, "usbl": 0.5, "gps": 1.0}
+#: the ports' timeout_s in :func:`write_config` (a port silent longer goes stale)
+PORT_TIMEOUT_S = {"imu": 0.5, "dvl": 1.0, "gps": 3.0, "usbl": 5.0}
+#: the config's outputs.status_interval_s: a status datagram and STATUS line this often
+STATUS_INTERVAL_S = 0.5
 
 
 def dive_frames(t0: float, duration_s: float) -> list[tuple[float, str, bytes]]:
@@ -226,10 +230,17 @@ class Rig:
             raise AssertionError(f"daemon exited with {self.proc.returncode}:\n{self.log_text()}")
 
     def feed(
-        self, duration_s: float, skip: frozenset[str] = frozenset(), on_tick: object = None
-    ) -> None:
+        self,
+        duration_s: float,
+        skip: frozenset[str] = frozenset(),
+        on_tick: object = None,
+        until: Callable[[], bool] | None = None,
+    ) -> float:
         """Write the dive live for ``duration_s``: frames stamped on the daemon's time base
-        (:meth:`now`; PTSAG carries its own UTC), paced on the monotonic clock."""
+        (:meth:`now`; PTSAG carries its own UTC), paced on the monotonic clock. With
+        ``until``, stop as soon as it returns true (asked on every tick, after the
+        receivers are polled): ``duration_s`` is then the deadline. Returns the seconds
+        fed."""
         rates = RATES_HZ
         start = time.monotonic()
         t_wall0 = self.now()
@@ -262,7 +273,10 @@ class Rig:
             self.nmea.poll()
             self.json.poll()
             self.notify.poll()
+            if until is not None and until():
+                break
             time.sleep(0.005)
+        return ticks[-1] - start
 
     def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
         assert self.proc is not None
@@ -296,25 +310,25 @@ ports:
     url: {links["imu"]}
     driver: xsens_mtdata2
     serial: {{baud: 921600}}
-    timeout_s: 0.5
+    timeout_s: {PORT_TIMEOUT_S["imu"]}
   dvl:
     url: {links["dvl"]}
     driver: rdi_pd0
     options: {{clock: rx}}
     serial: {{baud: 115200}}
-    timeout_s: 1.0
+    timeout_s: {PORT_TIMEOUT_S["dvl"]}
   gps:
     url: {links["gps"]}
     driver: nmea
     serial: {{baud: 4800}}
-    timeout_s: 3.0
+    timeout_s: {PORT_TIMEOUT_S["gps"]}
   usbl:
     url: {links["usbl"]}
     driver: posidonia
-    timeout_s: 5.0
+    timeout_s: {PORT_TIMEOUT_S["usbl"]}
 outputs:
   max_rate_hz: 10.0
-  status_interval_s: 0.5
+  status_interval_s: {STATUS_INTERVAL_S}
   targets:
     - {{name: nmea, format: nmea, transport: udp, host: 127.0.0.1, port: {nmea_port},
         sentences: [GGA, RMC, ZDA]}}

@@ -35,7 +35,11 @@ def test_no_usbl_fix_said_within_10_s(rig) -> None:  # type: ignore[no-untyped-d
         if not said and no_solution_events(rig):
             said.append(time.monotonic())
 
-    rig.feed(9.0, skip=frozenset({"usbl"}), on_tick=tick)
+    # until it is said and the port is past its timeout_s by two status periods (the
+    # reason's detail changes then: not news), 9 s at most
+    past_timeout_s = rigmod.PORT_TIMEOUT_S["usbl"] + 2 * rigmod.STATUS_INTERVAL_S
+    rig.feed(9.0, skip=frozenset({"usbl"}), on_tick=tick,
+             until=lambda: bool(said) and time.monotonic() - t_ready >= past_timeout_s)
     assert said, rig.log_text()
     assert said[0] - t_ready < 10.0
     (first, *_) = no_solution_events(rig)
@@ -63,7 +67,18 @@ def test_usbl_fixes_refused_for_their_clock(rig) -> None:  # type: ignore[no-unt
             rig.ports["usbl"].write_all(rigmod.usbl_frame(rig.now() + 5.0, k, t_wall0 + 5.0))
             k += 1
 
-    rig.feed(8.0, skip=frozenset({"usbl"}), on_tick=tick)
+    def refused() -> list[str]:
+        """The last no_solution event's line for the USBL's clock, if it names it."""
+        events = no_solution_events(rig)
+        reasons = events[-1]["reasons"] if events else []
+        return [r for r in reasons if r.startswith("usbl: ")]
+
+    def said_enough() -> bool:  # the asserts below, met: no need to feed the 8 s
+        clock = refused()
+        return bool(clock) and " fixes refused (clock): fix times 5." in clock[0] \
+            and clock[0].endswith(" s ahead of their arrival") and int(clock[0].split()[1]) >= 6
+
+    rig.feed(8.0, skip=frozenset({"usbl"}), on_tick=tick, until=said_enough)
     events = no_solution_events(rig)
     assert events, rig.log_text()
     reasons = events[-1]["reasons"]
@@ -87,12 +102,18 @@ def test_solutions_stop_and_the_daemon_says_why(rig) -> None:  # type: ignore[no
         if not said and no_solution_events(rig):
             said.append(time.monotonic())
 
-    # the GPS goes on (the USBL's fixes alone would still give solutions, one a fix)
-    rig.feed(9.0, skip=frozenset({"imu", "dvl", "usbl"}), on_tick=tick)
+    # the GPS goes on (the USBL's fixes alone would still give solutions, one a fix);
+    # until it is said, 9 s at most
+    rig.feed(9.0, skip=frozenset({"imu", "dvl", "usbl"}), on_tick=tick,
+             until=lambda: bool(said))
     assert said and said[0] - t_stop < 10.0, rig.log_text()
     (why,) = [r for r in no_solution_events(rig)[0]["reasons"] if r.startswith("no solution")]
     assert "imu silent for" in why and "dvl silent for" in why
-    rig.feed(2.0)  # the motion sensors are back
+
+    def resumed() -> bool:
+        return "solutions_resumed" in [e["event"] for e in log_events(rig.log_text())]
+
+    rig.feed(2.0, until=resumed)  # the motion sensors are back: until it is said, 2 s at most
     events = [e["event"] for e in log_events(rig.log_text())]
     assert "solutions_resumed" in events
 
