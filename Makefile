@@ -24,13 +24,19 @@ lint: $(STAMP)
 	$(BIN)/ruff check navd drivers tests bench
 	$(BIN)/mypy
 
-# every test, in two runs: the unit and property tests on both cores (pytest-xdist), then
-# the e2e tests alone and serially (their timing asserts measure this machine's load
+# every test, in two runs: the unit and property tests and the untimed e2e tests (the CLI
+# on files, a browser on a page) on both cores (pytest-xdist), then the other e2e tests
+# alone and serially (a daemon fed live, timing asserts measuring this machine's load
 # against a control taken beside them: a second worker would be that load); both always
-# run, and either failing fails the target
+# run, and either failing fails the target. Bytecode is written even where the environment
+# says not to (PYTHONDONTWRITEBYTECODE, set on the CI machine): pytest's rewritten test
+# modules are then compiled once, not in each worker and run (~6 s a collection), and the
+# e2e tests' ~100 navd subprocesses import navd compiled
 unit: $(STAMP)
-	s=0; $(BIN)/python -m pytest -q -m "not e2e" -n 2 || s=1; \
-	$(BIN)/python -m pytest -q -m e2e || s=1; exit $$s
+	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 \
+	  || s=1; \
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" || s=1; \
+	exit $$s
 
 test: lint unit
 

@@ -25,7 +25,10 @@ from tests.e2e.rig import PYTHON, ROOT
 DEMO = ROOT / "fixtures" / "sim" / "demo"
 CONFIG = DEMO / "navd.yaml"
 
+#: the CLI on files: untimed (make test runs them on both cores), but for the daemon's own
+#: capture, recorded live
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
+UNTIMED = pytest.mark.untimed
 
 
 def navd(*args: str | Path, timeout: float = 90) -> tuple[int, str, str]:
@@ -42,6 +45,7 @@ def one_line(err: str) -> str:
     return lines[0]
 
 
+@UNTIMED
 def test_readme_recipe_needs_no_c(tmp_path: Path) -> None:
     """``navd simulate ... --out sim/`` then ``navd replay sim/ --track ... --smooth``: the
     capture carries the simulated vehicle's configuration, so the track without ``-c`` is
@@ -66,6 +70,7 @@ def test_readme_recipe_needs_no_c(tmp_path: Path) -> None:
     assert rms and float(rms[0].split("RMS ")[1].split(" m")[0]) < 3.0
 
 
+@UNTIMED
 def test_old_capture_without_mounting_warns_in_one_line(tmp_path: Path) -> None:
     old = tmp_path / "old"
     shutil.copytree(DEMO, old)
@@ -90,6 +95,7 @@ def test_old_capture_without_mounting_warns_in_one_line(tmp_path: Path) -> None:
     assert rc == 0 and err == "", err
 
 
+@UNTIMED
 def test_plain_logs_on_their_own_clocks_and_import(tmp_path: Path) -> None:
     """The demo capture as five plain log files: replayed on the clocks they carry (not
     squeezed at the baud rate), imported into a capture that replays to the same track
@@ -120,6 +126,7 @@ def test_plain_logs_on_their_own_clocks_and_import(tmp_path: Path) -> None:
     assert rc == 2 and "exists and is not an empty directory" in one_line(err)
 
 
+@UNTIMED
 @pytest.mark.parametrize("fmt", ["iso", "unix", "scs"])
 def test_timestamped_logs_detected_or_named(tmp_path: Path, fmt: str) -> None:
     specs = dict(s.split("=", 1) for s in export_capture(DEMO, tmp_path, fmt, decimals=3))
@@ -137,6 +144,7 @@ def test_timestamped_logs_detected_or_named(tmp_path: Path, fmt: str) -> None:
     assert f"usbl: receive times from its {fmt} prefixes" in err
 
 
+@UNTIMED
 def test_replay_without_any_solution_exits_1_saying_why(tmp_path: Path) -> None:
     gps = next(s for s in export_capture(DEMO, tmp_path) if s.startswith("gps="))
     rc, _, err = navd("replay", "--port", gps)
@@ -146,6 +154,7 @@ def test_replay_without_any_solution_exits_1_saying_why(tmp_path: Path) -> None:
         "vehicle's own GNSS: an NMEA port or a DVL stream with antenna: vehicle)")
 
 
+@UNTIMED
 def test_bad_captures_one_line_each(tmp_path: Path) -> None:
     cap = tmp_path / "cap"
     shutil.copytree(DEMO, cap)
@@ -169,6 +178,7 @@ def test_bad_captures_one_line_each(tmp_path: Path) -> None:
     assert rc == 2 and "missing (the manifest lists it)" in one_line(err)
 
 
+@UNTIMED
 def test_cli_bad_input_one_clear_line(tmp_path: Path) -> None:
     rc, _, err = navd("decode", "--driver", "rdi_pd0", "-o", "foo=1", DEMO / "dvl.navcap")
     import inspect
@@ -190,6 +200,7 @@ def test_cli_bad_input_one_clear_line(tmp_path: Path) -> None:
     assert rc == 2 and "rejects the options: clock must be" in one_line(err)
 
 
+@UNTIMED
 def test_check_config_refuses_shared_ports_and_devices(tmp_path: Path) -> None:
     base = """\
 ports:

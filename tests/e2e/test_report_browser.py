@@ -14,7 +14,7 @@ import pytest
 
 from tests import browser
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.e2e, pytest.mark.untimed]  # a browser on a page: untimed
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "fixtures" / "sim" / "demo"
