@@ -33,7 +33,7 @@ lint: $(STAMP)
 # modules are then compiled once, not in each worker and run (~6 s a collection), and the
 # e2e tests' ~100 navd subprocesses import navd compiled
 unit: $(STAMP)
-	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 \
+	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 --dist loadscope \
 	  || s=1; \
 	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" || s=1; \
 	exit $$s
@@ -43,7 +43,7 @@ test: lint unit
 # the edit-test loop: the unit and property tests (no e2e subprocesses, ptys, sockets), on
 # every core (pytest-xdist); CI runs `make test`, the whole suite
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not e2e" -n auto
+	$(BIN)/python -m pytest -q -m "not e2e" -n auto --dist loadscope
 
 # every script that prints a figure the README quotes (bench/dolfyn_golden.py makes test
 # oracles in its own venv; bench/_rig.py is a helper)

@@ -7,6 +7,7 @@ killed in ``run_pty_replay``'s finally."""
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -21,7 +22,6 @@ from drivers.messages import GnssFix
 from drivers.nmea import NmeaDecoder
 from navd.replay.inprocess import replay_in_process
 from navd.replay.input import build_config, open_input
-from navd.replay.ptyrun import run_pty_replay
 from navd.tracks import horizontal_errors, solution_from_json
 from tests.e2e.rig import PYTHON, ROOT
 
@@ -53,31 +53,50 @@ class Udp:
                 return
 
 
+@pytest.mark.timeout(100)  # 24 s played, the plot's replay, the in-process reference
 def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> None:
+    """``navd replay DEMO --pty`` as a user runs it (the command: its own daemon, its
+    track and plot from that daemon's solutions), the config adding two outputs to us:
+    the daemon's JSON against the truth and against ``--speed max``, its NMEA decoded."""
     nmea, js = Udp(), Udp()
-    targets = [
-        {"name": "n", "format": "nmea", "transport": "udp", "host": "127.0.0.1",
-         "port": nmea.port, "sentences": ["GGA"], "max_rate_hz": 1.0},
-        {"name": "j", "format": "json", "transport": "udp", "host": "127.0.0.1",
-         "port": js.port, "max_rate_hz": 100.0, "status": False},
-    ]
-
-    def tick() -> None:
+    cfg = tmp_path / "navd.yaml"
+    cfg.write_text(CONFIG.read_text() + (
+        "outputs:\n  targets:\n"
+        f"    - {{name: n, format: nmea, transport: udp, host: 127.0.0.1, port: {nmea.port},"
+        " sentences: [GGA], max_rate_hz: 1.0}\n"
+        f"    - {{name: j, format: json, transport: udp, host: 127.0.0.1, port: {js.port},"
+        " max_rate_hz: 100.0, status: false}\n"))
+    err_path = tmp_path / "replay.err"
+    try:
+        with err_path.open("w") as err:
+            proc = subprocess.Popen(
+                [PYTHON, "-m", "navd", "replay", str(DEMO), "--pty", "--speed", str(SPEED),
+                 "--skip-gaps", "5", "-c", str(cfg), "--daemon-log", str(tmp_path / "daemon.log"),
+                 "--track", str(tmp_path / "t.csv"), "--plot", str(tmp_path / "t.png")],
+                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, text=True)
+            end = time.monotonic() + 80
+            while proc.poll() is None and time.monotonic() < end:
+                nmea.poll()
+                js.poll()
+                time.sleep(0.02)
+            rc = _stop(proc)  # SIGTERM if still running: the command stops its daemon
         nmea.poll()
         js.poll()
-
-    try:
-        r = run_pty_replay(open_input(DEMO), SPEED, 5.0, config_path=str(CONFIG),
-                           extra_targets=targets, daemon_log=tmp_path / "daemon.log",
-                           on_tick=tick, announce=lambda s: None, ready_timeout_s=20.0)
-        tick()
     finally:
         nmea.sock.close()
         js.sock.close()
+    stderr = err_path.read_text()
     log = (tmp_path / "daemon.log").read_text(errors="replace")
-    assert r.returncode == 0, log
-    assert r.drained, r.ports
-    assert r.play.percentile(50) < 0.02, "the writer fell behind its schedule"
+    assert rc == 0, stderr + log[-3000:]
+    assert "all bytes read" in stderr and "NOT all bytes" not in stderr, stderr
+    lateness = re.search(r"lateness p50 ([\d.]+) ms", stderr)
+    assert lateness is not None, stderr
+    assert float(lateness[1]) < 20.0, "the writer fell behind its schedule: " + lateness[0]
+    # the command's products: the daemon's track and the plot of it
+    assert "navd replay: the daemon sent " in stderr
+    rows = (tmp_path / "t.csv").read_text().splitlines()
+    assert len(rows) > 1000
+    assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     sols = [solution_from_json(d) for d in map(json.loads, js.got) if d["type"] == "solution"]
     ref = replay_in_process(build_config(open_input(DEMO), str(CONFIG)),
@@ -250,15 +269,3 @@ def test_pty_only_without_the_clock_the_daemon_says_so_and_sigterm_cleans_up(
     assert "navd replay: interrupted by SIGTERM: cleaned up" in lines
     assert not work.exists()
     assert not list((tmp_path / "ptys").iterdir())
-
-
-def test_pty_replay_writes_track_and_plot_from_the_daemon(tmp_path: Path) -> None:
-    r = subprocess.run(
-        [PYTHON, "-m", "navd", "replay", str(DEMO), "--pty", "--speed", "16", "--skip-gaps",
-         "5", "--track", str(tmp_path / "t.csv"), "--plot", str(tmp_path / "t.png")],
-        cwd=ROOT, capture_output=True, text=True, timeout=50)
-    assert r.returncode == 0, r.stderr
-    assert "navd replay: the daemon sent " in r.stderr
-    rows = (tmp_path / "t.csv").read_text().splitlines()
-    assert len(rows) > 1000
-    assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
