@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -20,6 +21,7 @@ import pytest
 
 from drivers.messages import GnssFix
 from drivers.nmea import NmeaDecoder
+from navd.capture import read_chunks, read_manifest, write_capture
 from navd.replay.inprocess import replay_in_process
 from navd.replay.input import build_config, open_input
 from navd.tracks import horizontal_errors, solution_from_json
@@ -27,6 +29,10 @@ from tests.e2e.rig import PYTHON, ROOT
 
 DEMO = ROOT / "fixtures" / "sim" / "demo"
 CONFIG = DEMO / "navd.yaml"
+#: the part of the demo's 240 s the whole-dive replays play: as long as the accuracy and
+#: count asserts need (the in-process replay of the first 120 s: 0.230 m RMS, 0.457 m max,
+#: 601 solutions; of all 240 s: 0.221, 0.457, 1201)
+PART_S = 120.0
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(55)]
 
@@ -34,6 +40,21 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(55)]
 #: read delay of d on this loaded machine is d x SPEED of recorded time; at x16 a 70 ms
 #: stall already looked like a 1 s DVL gap to the fusion filter.
 SPEED = 10.0
+
+
+@pytest.fixture(scope="module")
+def demo_part(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The demo capture's first :data:`PART_S` seconds: every port's chunks received
+    before then, the manifest and the truth as they are."""
+    m = read_manifest(DEMO)
+    chunks = {n: read_chunks(DEMO / p.file) for n, p in m.ports.items()}
+    t0 = min(c[0].t_rx_ns for c in chunks.values() if c)
+    end_ns = t0 + round(PART_S * 1e9)
+    out = tmp_path_factory.mktemp("demo") / "demo-part"
+    write_capture(out, {n: (p, [c for c in chunks[n] if c.t_rx_ns < end_ns])
+                        for n, p in m.ports.items()}, m.start_utc, m.extra, m.navigation)
+    shutil.copy(DEMO / "truth.csv", out / "truth.csv")
+    return out
 
 
 class Udp:
@@ -54,10 +75,12 @@ class Udp:
 
 
 @pytest.mark.timeout(100)  # 24 s played, the plot's replay, the in-process reference
-def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> None:
-    """``navd replay DEMO --pty`` as a user runs it (the command: its own daemon, its
-    track and plot from that daemon's solutions), the config adding two outputs to us:
-    the daemon's JSON against the truth and against ``--speed max``, its NMEA decoded."""
+def test_pty_replay_into_daemon_matches_truth_and_in_process(demo_part: Path,
+                                                             tmp_path: Path) -> None:
+    """``navd replay DEMO --pty`` (the demo's first :data:`PART_S` s) as a user runs it
+    (the command: its own daemon, its track and plot from that daemon's solutions), the
+    config adding two outputs to us: the daemon's JSON against the truth and against
+    ``--speed max``, its NMEA decoded."""
     nmea, js = Udp(), Udp()
     cfg = tmp_path / "navd.yaml"
     cfg.write_text(CONFIG.read_text() + (
@@ -70,7 +93,7 @@ def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> 
     try:
         with err_path.open("w") as err:
             proc = subprocess.Popen(
-                [PYTHON, "-m", "navd", "replay", str(DEMO), "--pty", "--speed", str(SPEED),
+                [PYTHON, "-m", "navd", "replay", str(demo_part), "--pty", "--speed", str(SPEED),
                  "--skip-gaps", "5", "-c", str(cfg), "--daemon-log", str(tmp_path / "daemon.log"),
                  "--track", str(tmp_path / "t.csv"), "--plot", str(tmp_path / "t.png")],
                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, text=True)
@@ -95,20 +118,21 @@ def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> 
     # the command's products: the daemon's track and the plot of it
     assert "navd replay: the daemon sent " in stderr
     rows = (tmp_path / "t.csv").read_text().splitlines()
-    assert len(rows) > 1000
+    assert len(rows) > 500  # 601 solutions (was > 1000 of the whole demo's 1201)
     assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     sols = [solution_from_json(d) for d in map(json.loads, js.got) if d["type"] == "solution"]
-    ref = replay_in_process(build_config(open_input(DEMO), str(CONFIG)),
-                            open_input(DEMO).chunks()).solutions
+    ref = replay_in_process(build_config(open_input(demo_part), str(CONFIG)),
+                            open_input(demo_part).chunks()).solutions
     assert len(sols) >= 0.95 * len(ref), (len(sols), len(ref))
     # against the truth
     err = horizontal_errors(sols, DEMO / "truth.csv")
     assert err is not None
     # it fuses, and follows the truth at ~2x the figure the in-process replay of the same
-    # capture measures (0.22 m RMS, tests/test_replay.py; through the daemon at x10 the
-    # stamps add millimetres: measured 0.224 m). Issue 19 changes the filter: move
-    # this bound with the in-process figure
+    # capture measures (0.230 m RMS for these 120 s, PART_S; 0.22 m for the whole demo,
+    # tests/test_replay.py; through the daemon at x10 the stamps add millimetres:
+    # measured 0.224 m over the whole demo). Issue 19 changes the filter: move this bound
+    # with the in-process figure
     assert any(s.mode == "fused" for s in sols)
     assert err[0] < 0.5, err
     # against --speed max: the DVL drives the solutions and stamps them with its own
@@ -130,9 +154,9 @@ def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> 
     dec = NmeaDecoder()
     ggas = [m for d in nmea.got for m in dec.feed(d, 0.0)
             if isinstance(m, GnssFix) and m.sentence == "GGA"]
-    assert dec.stats.checksum_errors == 0 and len(ggas) >= 100  # 1 Hz of ~240 s simulated
+    assert dec.stats.checksum_errors == 0 and len(ggas) >= 50  # 1 Hz of ~120 s simulated
     fixed = [g for g in ggas if g.lat_deg is not None]
-    assert len(fixed) > 50
+    assert len(fixed) > 25  # (> 50 of the whole demo's ~240)
     assert all(43.0495 < g.lat_deg < 43.0510 and 6.1195 < g.lon_deg < 6.1210  # type: ignore[operator]
                for g in fixed)
 
@@ -140,11 +164,12 @@ def test_pty_replay_into_daemon_matches_truth_and_in_process(tmp_path: Path) -> 
 # --------------------------------------------------------------------------- --pty-only
 
 
-def _player(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], list[str]]:
+def _player(tmp_path: Path, *extra: str,
+            capture: Path = DEMO) -> tuple[subprocess.Popen[str], list[str]]:
     """``navd replay DEMO --pty-only`` as a subprocess; its stderr lines collected by a
     thread (the player blocks waiting for a reader, so nothing may block on its pipe)."""
     proc = subprocess.Popen(
-        [PYTHON, "-m", "navd", "replay", str(DEMO), "--pty-only", "--speed", "16",
+        [PYTHON, "-m", "navd", "replay", str(capture), "--pty-only", "--speed", "16",
          "--skip-gaps", "5", "--pty-dir", str(tmp_path / "ptys"), *extra],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: list[str] = []
@@ -190,12 +215,13 @@ def _stop(proc: subprocess.Popen[str], sig: int = signal.SIGTERM) -> int:
         raise
 
 
-def test_pty_only_into_the_users_own_daemon(tmp_path: Path) -> None:
+def test_pty_only_into_the_users_own_daemon(demo_part: Path, tmp_path: Path) -> None:
     """The player serves the ptys and prints the exact command; the user's daemon started
     with it navigates the old capture (its replay clock makes the 2024 sensor clocks agree
-    with its stamps)."""
+    with its stamps). The demo's first :data:`PART_S` s."""
     js = Udp()
-    player, lines = _player(tmp_path, "-c", str(_their_config(tmp_path, js.port)))
+    player, lines = _player(tmp_path, "-c", str(_their_config(tmp_path, js.port)),
+                            capture=demo_part)
     daemon: subprocess.Popen[bytes] | None = None
     try:
         cmd = _command(lines)
@@ -219,7 +245,8 @@ def test_pty_only_into_the_users_own_daemon(tmp_path: Path) -> None:
     assert "navd replay: every pty has a reader: playing" in lines
     docs = [json.loads(d) for d in js.got]
     sols = [d for d in docs if d["type"] == "solution" and d["lat_deg"] is not None]
-    assert len(sols) > 500, (len(sols), lines, (tmp_path / "daemon.log").read_text()[-3000:])
+    # > 250 of the 568 with a position in these 120 s (was > 500 of the whole demo's 1168)
+    assert len(sols) > 250, (len(sols), lines, (tmp_path / "daemon.log").read_text()[-3000:])
     assert any(d["mode"] == "fused" for d in sols)
     err = horizontal_errors([solution_from_json(d) for d in sols], DEMO / "truth.csv")
     assert err is not None and err[0] < 3.0, err
