@@ -72,7 +72,8 @@ def test_display_in_every_mode(tmp_path: Path) -> None:
         f"- {{name: tap, format: nmea, transport: udp, host: 127.0.0.1, port: {tap.port}, "
         f"sentences: {SENTENCES}}}",
     ])
-    extra = "filter: {fused_timeout_s: 5.0}\n"
+    # dead reckoning 3 s after the last fix (the USBL's period is 2 s: fused until then)
+    extra = "filter: {fused_timeout_s: 3.0}\n"
     gpsd = pipe = None
     out_path = tmp_path / "gpspipe.json"
     try:
@@ -96,9 +97,10 @@ def test_display_in_every_mode(tmp_path: Path) -> None:
                 phases.append((label, w0, rig.now()))
 
             phase("init", 3.0, frozenset({"usbl"}))
-            phase("fused", 8.0, frozenset())
+            phase("fused", 5.0, frozenset())  # fused from the second fix, 2 s in
             rig.ports["usbl"].close()
-            phase("usbl_down", 8.0, frozenset({"usbl"}))
+            # the last fix 1 s before (4 s into "fused"): dead reckoning from 2 s in
+            phase("usbl_down", 6.0, frozenset({"usbl"}))
             phase("coasting", 4.0, frozenset({"usbl", "dvl"}))
             phase("silent", 4.5, frozenset({"usbl", "dvl", "imu", "gps"}))
             time.sleep(0.5)
@@ -143,7 +145,10 @@ def test_display_in_every_mode(tmp_path: Path) -> None:
         t = hms_cs(m.group(1))
         sol = sols[t]
         drms = math.hypot(sol["sigma_north_m"], sol["sigma_east_m"])
-        assert float(m.group(4)) == max(0.1, min(99.9, round(drms, 1))), (g, sol)
+        # the JSON's sigmas are rounded to 0.1 mm (navd.outputs.json.DEC_M): within that
+        # of a rounding edge (x.x5) the HDOP may be either neighbour
+        hdops = {max(0.1, min(99.9, round(drms + d, 1))) for d in (-1e-4, 0.0, 1e-4)}
+        assert float(m.group(4)) in hdops, (g, sol)
         assert float(m.group(5)) == pytest.approx(-sol["depth_m"], abs=0.006)
         lat = int(m.group(2)[:2]) + float(m.group(2)[2:]) / 60
         assert lat == pytest.approx(sol["lat_deg"], abs=2e-7)

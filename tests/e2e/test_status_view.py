@@ -125,8 +125,11 @@ def test_live_view_in_a_pty(tmp_path: Path) -> None:
 
             screen = term.wait_for(r"mode +FUSED", 20, feed())
             term.wait_for(r"USBL fix .*ACCEPTED", 10, feed())
-            screen = term.wait_for(r"imu +ok +(4\d|50)\.\d", 10, feed())
-            assert re.search(r"position +43°00\.\d{4}' N +006°00\.\d{4}' E", screen), screen
+            term.wait_for(r"imu +ok +(4\d|50)\.\d", 10, feed())
+            # the mode is the status datagram's, the position the newest solution's: the
+            # view target sends those at most twice a second (max_rate_hz 2), so the first
+            # with a position may come up to half a second after the status said FUSED
+            screen = term.wait_for(r"position +43°00\.\d{4}' N +006°00\.\d{4}' E", 5, feed())
             assert re.search(r"depth +\d+\.\d\d m +heading 90\.0°", screen), screen
             assert re.search(r"sigma +N \d+\.\d\d m +E \d+\.\d\d m +D \d+\.\d\d m", screen)
             for name in ("dvl", "gps", "imu", "usbl"):
