@@ -19,7 +19,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 PREFIX = "/opt/navd"
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
+#: untimed (make test runs them on both cores): a build and installed commands on files;
+#: the installed demo's pty replay asserts no time, only its products
+pytestmark = [pytest.mark.e2e, pytest.mark.untimed, pytest.mark.timeout(120)]
 
 
 @pytest.fixture(scope="module")
