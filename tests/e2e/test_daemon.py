@@ -152,7 +152,7 @@ def test_pty_lost_and_recreated(rig) -> None:  # type: ignore[no-untyped-def]
                     resumed.append(t)
                     break
 
-    rig.feed(2.5, on_tick=tick)
+    rig.feed(2.5, on_tick=tick, until=lambda: bool(resumed))  # 2.5 s at most
     assert resumed, rig.log_text()
     # the reopen backoff and the first fused solution, plus how late the feed loop that
     # stamped its arrival was (the control, measured over the same seconds)

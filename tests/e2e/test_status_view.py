@@ -30,6 +30,7 @@ import pytest
 from navd.config import TcpServerOutputConfig, load_config
 from navd.outputs.json import merge_parts, status_reports
 from tests.e2e.rig import MAX_DATAGRAM_BYTES, PYTHON, ROOT, Rig, make_rig
+from tests.e2e.test_daemon import json_docs
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
@@ -163,7 +164,11 @@ def test_once_and_json_against_the_live_daemon(tmp_path: Path) -> None:
     with make_rig(tmp_path, targets=view_target(port)) as rig:
         rig.start()
         rig.wait_notify("READY=1", timeout_s=10)
-        rig.feed(5.0)
+
+        def fused() -> bool:  # the filter started (on the second USBL fix, 2 s in)
+            return any(d.get("mode") == "fused" for _t, d in json_docs(rig.json.got, "solution"))
+
+        rig.feed(5.0, until=fused)  # 5 s at most
         outs = []
         for flag in ("--once", "--json"):
             p = subprocess.Popen(status_cmd(port, flag), cwd=ROOT, stdout=subprocess.PIPE,
@@ -278,7 +283,13 @@ def test_no_status_datagram_over_1400_bytes_with_many_sensors(rig: Rig) -> None:
     with_more_ports(rig, ["depth", "depth2", "altimeter", "ctd"])
     rig.start()
     rig.wait_notify("READY=1", timeout_s=10)
-    rig.feed(4.0)
+
+    def enough() -> bool:  # four whole reports, the last with the ctd's open error
+        reports = json_docs(rig.json.got, "status")
+        return len(reports) >= 4 and "No such file" in (
+            reports[-1][1]["sensors"].get("ctd", {}).get("port_reason") or "")
+
+    rig.feed(4.0, until=enough)  # 4 s at most (a report every 0.5 s)
     rig.json.poll()
     sizes = [len(d) for _t, d in rig.json.got]
     assert max(sizes) <= MAX_DATAGRAM_BYTES
