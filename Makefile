@@ -24,18 +24,20 @@ lint: $(STAMP)
 	$(BIN)/ruff check navd drivers tests bench
 	$(BIN)/mypy
 
-# every test, in two runs: the unit and property tests and the untimed e2e tests (the CLI
-# on files, a browser on a page) on both cores (pytest-xdist), then the other e2e tests
-# alone and serially (a daemon fed live, timing asserts measuring this machine's load
-# against a control taken beside them: a second worker would be that load); both always
-# run, and either failing fails the target. Bytecode is written even where the environment
-# says not to (PYTHONDONTWRITEBYTECODE, set on the CI machine): pytest's rewritten test
-# modules are then compiled once, not in each worker and run (~6 s a collection), and the
-# e2e tests' ~100 navd subprocesses import navd compiled
+# every test, in two runs, each on both cores (pytest-xdist): first the unit and property
+# tests and the untimed e2e tests (the CLI on files, a build, a browser on a page), then
+# the timed e2e tests (a daemon fed live, asserts on time against a control taken beside
+# them) two at a time, nothing CPU-bound beside them: they mostly wait on real time (a 5 ms
+# sleep loop's p99 lateness measured beside them: 0.3-1.6 ms, 1.1 ms with them run one at
+# a time; 8.4 ms with the unit tests beside them, so those never share a run). Both runs
+# always run; either failing fails the target. Bytecode is written even where the
+# environment says not to (PYTHONDONTWRITEBYTECODE, set on the CI machine): pytest's
+# rewritten test modules are then compiled once, not in each worker and run (~6 s a
+# collection), and the e2e tests' navd subprocesses import navd compiled
 unit: $(STAMP)
-	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 --dist loadscope \
-	  || s=1; \
-	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" || s=1; \
+	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 \
+	  --dist loadscope || s=1; \
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" -n 2 || s=1; \
 	exit $$s
 
 test: lint unit
