@@ -24,20 +24,24 @@ lint: $(STAMP)
 	$(BIN)/ruff check navd drivers tests bench
 	$(BIN)/mypy
 
-# every test, in two runs, each on both cores (pytest-xdist): first the unit and property
-# tests and the untimed e2e tests (the CLI on files, a build, a browser on a page), then
-# the timed e2e tests (a daemon fed live, asserts on time against a control taken beside
+# every test, in three runs. 1: the unit and property tests and the untimed e2e tests
+# (the CLI on files, a build, a browser on a page) on both cores (pytest-xdist). 2: the
+# timed e2e tests (a daemon fed live, asserts on time against a control taken beside
 # them) two at a time, nothing CPU-bound beside them: they mostly wait on real time (a 5 ms
 # sleep loop's p99 lateness measured beside them: 0.3-1.6 ms, 1.1 ms with them run one at
-# a time; 8.4 ms with the unit tests beside them, so those never share a run). Both runs
-# always run; either failing fails the target. Bytecode is written even where the
-# environment says not to (PYTHONDONTWRITEBYTECODE, set on the CI machine): pytest's
-# rewritten test modules are then compiled once, not in each worker and run (~6 s a
-# collection), and the e2e tests' navd subprocesses import navd compiled
+# a time; 8.4 ms with the unit tests beside them, so those never share a run). 3: the e2e
+# tests that unplug a pty under its reader, one at a time and alone (marker alone: the
+# freed /dev/pts number goes to the next pty made anywhere, and the reader would open
+# another test's). All three always run; any failing fails the target. Bytecode is
+# written even where the environment says not to (PYTHONDONTWRITEBYTECODE, set on the CI
+# machine): pytest's rewritten test modules are then compiled once, not in each worker
+# and run (~6 s a collection), and the e2e tests' navd subprocesses import navd compiled
 unit: $(STAMP)
-	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 \
-	  --dist loadscope || s=1; \
-	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" -n 2 || s=1; \
+	s=0; export PYTHONDONTWRITEBYTECODE=; \
+	$(BIN)/python -m pytest -q -m "(not e2e or untimed) and not alone" -n 2 --dist loadscope \
+	  || s=1; \
+	$(BIN)/python -m pytest -q -m "e2e and not untimed and not alone" -n 2 || s=1; \
+	$(BIN)/python -m pytest -q -m alone || s=1; \
 	exit $$s
 
 test: lint unit

@@ -118,6 +118,7 @@ def test_kill9_keeps_everything_flushed(rig) -> None:  # type: ignore[no-untyped
         assert got[name] == bytes(port.sent), name
 
 
+@pytest.mark.alone  # a pty unplugged under its reader: no other test beside it
 def test_pty_lost_and_recreated(rig) -> None:  # type: ignore[no-untyped-def]
     rig.start()
     rig.wait_notify("READY=1", timeout_s=10)
@@ -214,6 +215,7 @@ async def test_socket_source_reads_and_reconnects() -> None:
     assert src.opens == 2 and src.losses == 1
 
 
+@pytest.mark.alone  # a pty unplugged under its reader: no other test beside it
 async def test_polled_port_read_on_the_tick_and_drained_first(rig) -> None:  # type: ignore[no-untyped-def]
     """``poll: true`` (navd.sources.Poller): the port is read on the shared tick, never
     mistakes "nothing yet" for end of file (a raw tty with VMIN = 0 reads 0 bytes), is

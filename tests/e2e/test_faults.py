@@ -56,6 +56,7 @@ def _non_decreasing(xs: list[float]) -> bool:
 # --------------------------------------------------------------------------- 1. unplug
 
 
+@pytest.mark.alone  # a pty unplugged under its reader: no other test beside it
 def test_unplug_replug_resumes_without_leaks(rig) -> None:  # type: ignore[no-untyped-def]
     r = faults.unplug(rig, 5)
     assert r["not_resumed"] == 0 and r["resumed"] == 5, r
@@ -70,6 +71,7 @@ def test_unplug_replug_resumes_without_leaks(rig) -> None:  # type: ignore[no-un
     assert r["failed"] == [] and r["exit"] == 0
 
 
+@pytest.mark.alone  # a pty unplugged under its reader: no other test beside it
 def test_unplug_polled_port_resumes_without_leaks(rig) -> None:  # type: ignore[no-untyped-def]
     """The IMU read on the poll tick (``poll: true``, navd.sources.Poller): unplugged and
     replugged 5 times, it is lost and found each time (a hang-up seen by ``poll``), with no
@@ -87,6 +89,7 @@ def test_unplug_polled_port_resumes_without_leaks(rig) -> None:  # type: ignore[
     assert r["failed"] == [] and r["exit"] == 0
 
 
+@pytest.mark.alone  # a pty unplugged under its reader: no other test beside it
 def test_unplug_with_vanishing_link_resumes(rig) -> None:  # type: ignore[no-untyped-def]
     """The by-id symlink disappears while unplugged: opens fail (ENOENT), the backoff grows
     to its 1 s cap, and the port still comes back within 2 s of the replug."""
