@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
 import faults
 
-from tests.e2e.rig import RATES_HZ, write_config
+from tests.e2e.rig import PORT_TIMEOUT_S, RATES_HZ, STATUS_INTERVAL_S, write_config
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 
@@ -31,9 +31,9 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
 #: timeout_s of rig.write_config (health goes stale after these)
 DVL_ABSENT_S = 1.0
 FUSED_COASTING_S = 5.0  # FusionConfig.fused_coasting_s
-TIMEOUT_S = {"imu": 0.5, "dvl": 1.0, "gps": 3.0, "usbl": 5.0}
+TIMEOUT_S = PORT_TIMEOUT_S
 #: status period (rig.write_config) plus scheduling slack
-STATUS_LAG_S = 0.5 + 0.4
+STATUS_LAG_S = STATUS_INTERVAL_S + 0.4
 EVERY: frozenset[str] = frozenset()
 
 
