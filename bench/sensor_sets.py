@@ -33,6 +33,7 @@ same, every sensor's noise is drawn again):
     .venv/bin/python bench/sensor_sets.py                 # everything, 4 draws (transit 1)
     .venv/bin/python bench/sensor_sets.py --quick         # 1 draw, the transit cut to 1 h
     .venv/bin/python bench/sensor_sets.py --scenario glider --draws 8
+    .venv/bin/python bench/sensor_sets.py --scenario small-rov --filter dvl_attitude_heading_sigma_deg=0.4
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -227,6 +229,10 @@ def _rows(path: Path) -> list[dict[str, str]]:
 # --------------------------------------------------------------------------- one draw
 
 
+#: ``--filter KEY=VALUE`` settings over the capture's own ``filter:`` (control runs)
+FILTER_OVERRIDES: dict[str, Any] = {}
+
+
 def one_draw(scn: sim.Scenario, work: Path, draw: int) -> dict[str, Any]:
     s = dataclasses.replace(scn, seed=scn.seed if draw == 0 else scn.seed * 1000 + draw)
     t0 = time.perf_counter()
@@ -234,6 +240,9 @@ def one_draw(scn: sim.Scenario, work: Path, draw: int) -> dict[str, Any]:
     cap = res.out_dir
     msgs = decode(cap)
     config = config_from_manifest(read_manifest(cap))
+    if FILTER_OVERRIDES:  # --filter KEY=VALUE: a control run beside the default
+        config = dataclasses.replace(
+            config, filter=dataclasses.replace(config.filter, **FILTER_OVERRIDES))
     tracker = make_tracker(config, smooth=True)
     truth = Truth(cap / "truth.csv")
     sols = truth.keep(run_tracker(tracker, msgs))
@@ -423,7 +432,13 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true",
                     help=f"1 draw, scenarios cut to {QUICK_MAX_S / 3600:g} h")
     ap.add_argument("--keep", help="keep the simulated captures in this directory")
+    ap.add_argument("--filter", action="append", default=[], metavar="KEY=VALUE",
+                    help="a filter setting over the capture's own (a control run), e.g. "
+                         "dvl_attitude_heading_sigma_deg=0.4")
     args = ap.parse_args()
+    for kv in args.filter:
+        key, _, value = kv.partition("=")
+        FILTER_OVERRIDES[key] = yaml.safe_load(value)
     names = args.scenario or SCENARIOS
     unknown = [n for n in names if n not in SCENARIOS]
     if unknown:

@@ -304,6 +304,7 @@ filter:
   depth_gate_chi2: 25.0
   dvl_sigma_mps: 0.01            # DVL velocity white noise per axis
   dvl_vertical_sigma_mps: 0.02   # the DVL's vertical velocity's further noise (misalignment, heave)
+  dvl_vertical_scale: false      # the depth teaches the DVL scale via the vertical (an aligned DVL only)
   heading_sigma_deg: 0.2         # AHRS heading white noise (an INS's own sigma replaces it)
   dvl_scale0: 1.0                # initial DVL scale factor (true/measured), from a calibration
   scale_sigma0: 0.01             # initial DVL scale-factor uncertainty (1 %; 0 = not estimated)

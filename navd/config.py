@@ -510,6 +510,13 @@ class FusionConfig:
     """The DVL's vertical velocity's further white noise (m/s): its misalignment times the
     speed, heave. What lets a vehicle with no depth gauge follow the surface its GNSS
     fixes prove."""
+    dvl_vertical_scale: bool = False
+    """Let the depth gauge teach the DVL scale through the vertical velocity (the scale of
+    a sound speed error is the same on every axis). Only for a DVL aligned to better than
+    ~0.1 deg: a residual misalignment of 0.5 deg pitch puts 0.9 % of the forward speed into
+    the vertical, which the scale then absorbs (survey-1000m with that misalignment: filter
+    0.52 m RMS off, 0.75 m on; aligned 0.52 / 0.49: ``bench/vertical_scale.py``); set
+    ``dvl_vertical_sigma_mps: 0`` with it for a perfectly aligned (simulated) DVL."""
     heading_sigma_deg: float = 0.2
     """AHRS heading white noise (deg); an INS's own heading sigma replaces it."""
     dvl_scale0: float = 1.0

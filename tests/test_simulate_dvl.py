@@ -21,6 +21,7 @@ from navd.errors import ConfigError
 from navd.fusion.filter import FusionTracker
 from navd.simulate import sensors as S
 from navd.simulate.scenario import load_scenario, parse_scenario, run_scenario
+from navd.simulate.truth import dcm_to_euler
 from tests.test_simulate import _decode_port
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,3 +162,28 @@ def test_survey_nortek_is_survey_1000m_with_a_nortek() -> None:
     da.pop("driver"), db.pop("driver")
     assert da == db
     assert math.isclose(b.sensors["dvl"].noise_mps, 0.004)
+
+
+def test_a_residual_misalignment_the_config_is_not_told(tmp_path: Path) -> None:
+    """``misalignment_rpy_deg``: the DVL measures in axes turned from the ones the
+    configuration (``mount_rpy_deg``) says: 1 deg of pitch puts 1.7 % of the forward speed
+    into the vertical, which is what keeps the filter's vertical off the DVL scale."""
+    scn = parse_scenario(_variant(noise_mps=0.0005, misalignment_rpy_deg=[0.0, 1.0, 0.0]),
+                         "demo-misaligned.yaml")
+    res = run_scenario(scn, tmp_path / "cap")
+    cfg = scn.sensors["dvl"]
+    told_deg = read_manifest(tmp_path / "cap").ports["dvl"].mounting["rotation_deg"]
+    r = S.dvl_body_from_instrument(cfg.mount_rpy_deg, "rdi_pd0")  # the mounting alone
+    assert np.allclose(dcm_to_euler(r), np.radians(told_deg), atol=1e-9)
+    tr = res.truth
+    bts = [m for m in _decode(tmp_path / "cap")[0] if isinstance(m, DvlVelocity)]
+    idx = np.arange(0, len(tr), 20)
+    ok = np.array([b.vel_mps is not None for b in bts])
+    meas = np.array([b.vel_mps for b in np.array(bts)[ok]])
+    v_b = (tr.vel_b[idx] + np.cross(tr.rate_b[idx], np.array(cfg.lever_arm_m)))[ok]
+    told = cfg.scale_factor * (v_b @ r)  # what the configuration expects
+    true = cfg.scale_factor * ((v_b @ S._mount([0.0, 1.0, 0.0])) @ r)
+    assert float(np.max(np.abs(meas - true))) < 0.003
+    fwd = np.abs(v_b[:, 0]) > 0.3
+    assert float(np.median(np.abs((meas - told)[fwd, 2]) / np.abs(v_b[fwd, 0]))) == (
+        pytest.approx(math.sin(math.radians(1.0)), rel=0.15))

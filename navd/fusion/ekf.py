@@ -82,6 +82,10 @@ class ProcessNoise:
     vertical_mps: float = 0.0
     """White noise of the DVL's vertical velocity beyond ``vel_mps`` (m/s): its
     misalignment times the speed, the vehicle's heave."""
+    vertical_scale: bool = False
+    """The DVL's vertical velocity carries its scale factor (a depth gauge then teaches
+    the scale): true of the sound speed, but a residual misalignment puts the forward
+    speed into the vertical far more (``FusionConfig.dvl_vertical_scale``)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -265,10 +269,13 @@ def transition(
         F[IDX_VE, :] = 0.0
         Q[IDX_VN, IDX_VN] = Q[IDX_VE, IDX_VE] = sv * sv + (v[0] * v[0] + v[1] * v[1]) * sh * sh
         if mode == "bottom":
-            # the vertical is not tied to the scale factor: a DVL's vertical velocity is off
-            # by its misalignment (pitch, roll) times the speed far more than by its scale
-            # (1 deg at 1 m/s: 17 mm/s; 0.4 % of a 0.5 m/s descent: 2 mm/s), so a depth, or
-            # the surface a GNSS fix proves, would teach the scale the misalignment
+            # by default the vertical is not tied to the scale factor: a DVL's vertical
+            # velocity is off by its misalignment (pitch, roll) times the speed far more
+            # than by its scale (1 deg at 1 m/s: 17 mm/s; 0.4 % of a 0.5 m/s descent:
+            # 2 mm/s), so a depth, or the surface a GNSS fix proves, would teach the scale
+            # the misalignment (docs/modes.md, bench/vertical_scale.py)
+            if q.vertical_scale:
+                F[2, IDX_S] = dt * v[2] / s
             Q[2, 2] = q_pos + (q.vertical_mps * dt) ** 2
         else:
             F[IDX_VN, IDX_CN] = F[IDX_VE, IDX_CE] = 1.0  # the held velocity holds the current

@@ -123,6 +123,7 @@ def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
         water_vel_mps=f.water_sigma_mps,
         current_rw_mps_per_sqrt_s=f.current_rw_mps_per_sqrt_s,
         vertical_mps=f.dvl_vertical_sigma_mps,
+        vertical_scale=f.dvl_vertical_scale,
     )
 
 

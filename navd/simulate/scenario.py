@@ -191,7 +191,7 @@ def _num(ctx: _Ctx, key: str, v: Any, kind: type) -> Any:
     return float(v)
 
 
-_VEC3 = ("lever_arm_m", "mount_rpy_deg", "gyro_bias_radps")
+_VEC3 = ("lever_arm_m", "mount_rpy_deg", "misalignment_rpy_deg", "gyro_bias_radps")
 
 
 def _coerce(ctx: _Ctx, key: str, hint: Any, v: Any) -> Any:

@@ -140,6 +140,10 @@ class DvlConfig:
     headings); ``ea_deg`` the EA command (heading alignment), added for the earth-frame
     transformation only. The earth frame is rotated with that heading.
 
+    ``misalignment_rpy_deg``: the residual misalignment the configuration is not told
+    (Z-Y-X, body -> the DVL's true axes, after ``mount_rpy_deg``): a 0.5 deg pitch puts
+    0.9 % of the forward speed into the vertical, whatever the scale factor.
+
     ``active_from_s`` / ``active_until_s``: the DVL records only inside that window (a
     glider's DVL starting a minute into the dive, stopped before surfacing).
     ``depth_source``: the variable leader's transducer depth (ED, dm) and pressure:
@@ -159,6 +163,7 @@ class DvlConfig:
     frame: str | None = None
     lever_arm_m: list[float] = field(default_factory=lambda: [0.6, 0.0, 0.4])
     mount_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    misalignment_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     scale_factor: float = 1.0
     noise_mps: float = 0.003
     error_vel_noise_mps: float = 0.003
@@ -642,7 +647,8 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
         v_n = np.einsum("kij,kj->ki", _rot_z(rot_err), v_n)
         return np.stack((v_n[:, 1], v_n[:, 0], -v_n[:, 2]), axis=-1)
 
-    v_true = in_frame(v_b)
+    mis = _mount(cfg.misalignment_rpy_deg)
+    v_true = in_frame(v_b @ mis)  # R_mis^T v per row: the velocity in the DVL's true axes
     v_meas = cfg.scale_factor * v_true + rng.normal(0.0, cfg.noise_mps, (n, 3))
     err_vel = rng.normal(0.0, cfg.error_vel_noise_mps, n)
     d_lever = (r_nb @ lever)[:, 2]
@@ -660,7 +666,7 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
     if cfg.water_track:  # drawn last, so that enabling it leaves the other noise as it was
         cur = np.array([cfg.current_mps[0], cfg.current_mps[1], 0.0])
         v_water_b = v_b - np.einsum("kji,j->ki", r_nb, cur)  # R_bn c per row
-        w_meas = cfg.scale_factor * in_frame(v_water_b) + rng.normal(
+        w_meas = cfg.scale_factor * in_frame(v_water_b @ mis) + rng.normal(
             0.0, cfg.water_noise_mps, (n, 3))
         w_ok = (altitude >= cfg.water_min_altitude_m) | (altitude > cfg.max_altitude_m)
     else:
@@ -695,6 +701,8 @@ def simulate_dvl(truth: Truth, cfg: DvlConfig, rng: np.random.Generator) -> Sens
         "water_noise_mps": cfg.water_noise_mps,
         "no_water_track": int((~w_ok).sum()) if cfg.water_track else n,
     }
+    if any(cfg.misalignment_rpy_deg):
+        info["misalignment_rpy_deg"] = list(cfg.misalignment_rpy_deg)
     if cfg.active_from_s or cfg.active_until_s is not None:
         info["recording_s"] = [round(float(t[0]), 3), round(float(t[-1]), 3)] if n else []
     if cfg.magnetic or cfg.eb_deg or cfg.ea_deg:
