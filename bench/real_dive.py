@@ -11,7 +11,10 @@ boat's GGA embedded (0x2022 blocks, 10 Hz: the vehicle's own GNSS). Issue 19's g
    ship-axes velocity turned by the ADCP's heading plus the WMM declination, trapezoid on
    the tangent plane at the start): the two end points apart, as a % of the distance run.
    Goal: within 1 %.
-3. **The heading offset** the GNSS says (issue 15's figure, and issue 22's reference): the
+3. **GGA every 10 s** (issue 19's first river transect): the same default replay fed
+   only one GGA every 10 s, scored against all of them (the GNSS at its HDOP between the
+   fixes it was given). Goal: within 3 m RMS.
+4. **The heading offset** the GNSS says (issue 15's figure, and issue 22's reference): the
    dead reckoning with no declination, one rotation about the start fitted on the first
    half of the GNSS track (the magnetic declination plus the ADCP's misalignment), scored
    on the second half; the WMM declination beside it.
@@ -111,6 +114,25 @@ def numpy_integration(msgs: list[Any], start: GnssFix, decl_deg: float
     return t, pos
 
 
+def sparse_gga(path: Path, msgs: list[Any], every_s: float) -> list[Any]:
+    """The default replay's tracker (``navd replay --port dvl=rdi_pd0:FILE``'s config) in
+    process on the file's messages with one GGA kept every ``every_s``: its solutions."""
+    from navd.pipeline import make_tracker
+    from navd.replay.input import build_config, open_input
+
+    tracker = make_tracker(build_config(open_input(None, [f"dvl=rdi_pd0:{path}"]), None))
+    sols: list[Any] = []
+    last = -math.inf
+    for m in msgs:
+        if isinstance(m, GnssFix):
+            if m.t_valid - last < every_s - 1e-6:
+                continue
+            last = m.t_valid
+        m = dataclasses.replace(m, t_rx=m.t_valid)  # a file: each arrives when valid
+        sols += [s for s in tracker.on_message(m) if s.lat_deg is not None]
+    return sols
+
+
 def dead_reckon(msgs: list[Any], offset_deg: float) -> list[Any]:
     """The filter in process on the ensembles alone, started on the first GGA, with no
     declination and the heading turned by ``offset_deg``."""
@@ -166,7 +188,16 @@ def main() -> int:
           f"({int(span.sum())} pings, {run:.1f} m run, declination {decl.deg:+.2f} deg "
           f"{decl.model}): end {d[-1]:.3f} m = {100 * d[-1] / run:.3f} % of the distance, "
           f"max {d.max():.3f} m (goal <= 1 %)")
-    # 3. the heading offset against the GNSS (no declination: the whole of it)
+    # 3. one GGA every 10 s, scored against every GGA
+    sparse = sparse_gga(path, msgs, 10.0)
+    t_s = np.array([x.t_valid for x in sparse])
+    ll_s = np.radians([[x.lat_deg, x.lon_deg] for x in sparse])
+    inside = (tf >= t_s[0]) & (tf <= t_s[-1])
+    p = at(t_s, ll_s, tf[inside])
+    e = np.hypot(*(ned(p[:, 0], p[:, 1], lat0, lon0) - gnss[inside]).T)
+    print(f"3. fused on one GGA every 10 s, against all {int(inside.sum())}: RMS "
+          f"{math.sqrt(float(np.mean(e**2))):.2f} m, max {e.max():.2f} m (goal: RMS <= 3 m)")
+    # 4. the heading offset against the GNSS (no declination: the whole of it)
     sols0 = dead_reckon(msgs, 0.0)
     t_sol = np.array([s.t_valid for s in sols0])
     scored = (tf >= t_sol[0]) & (tf <= t_sol[-1])
@@ -190,7 +221,7 @@ def main() -> int:
     e3 = np.hypot(*(track(dead_reckon(msgs, offset)) - gn).T)
     e0 = np.hypot(*(track(sols0) - gn).T)
     second = ~half
-    print(f"3. heading offset fitted on the first half of the GNSS track ({int(half.sum())} "
+    print(f"4. heading offset fitted on the first half of the GNSS track ({int(half.sum())} "
           f"GGAs, {dist[half][-1]:.1f} m): {offset:+.2f} deg = declination {decl.deg:+.2f} "
           f"(WMM) + misalignment {offset - decl.deg:+.2f}")
     print(f"   second half ({int(second.sum())} GGAs): end error {e3[-1]:.2f} m = "

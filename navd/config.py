@@ -562,6 +562,12 @@ class FusionConfig:
     """Depth samples used for the depth rate that drives the vertical while coasting."""
     depth_reacquire_after: int = 20
     """Consecutive rejected depth samples after which the height is reset on the gauge."""
+    dvl_start_gap_s: float = 5.0
+    """The DVL's first sample after the fix the filter started on, up to this long after
+    it, is dead-reckoned back to that fix on its own velocity (the paper's start; an ADCP
+    pinging every 1.3 s: winriver02's first ensemble 2.6 s after its first GGA, 6.9 m at
+    2.7 m/s); later than this the wait is coasted instead, the velocity unknown (a DVL
+    that starts recording a minute into a glider's dive)."""
     dvl_absent_s: float = 1.0
     """With no DVL sample for this long, the filter coasts on the IMU's time (5 Hz)."""
     dvl_attitude: bool = True

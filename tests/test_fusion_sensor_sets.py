@@ -178,6 +178,24 @@ def test_a_late_dvl_is_not_applied_backwards_over_its_silence() -> None:
     assert max(steps) < 1.2 * SPEED
 
 
+def test_a_first_ping_soon_after_the_start_fix_dead_reckons_from_it() -> None:
+    """The start fix, then the DVL's first ping 2.6 s later (winriver02: an ADCP pinging
+    every 1.3 s): its velocity carries the fix to it, as the paper's dead reckoning does
+    (before: the wait coasted at no velocity, the first solutions 1.3 m behind here, 6.9 m
+    on winriver02's boat at 2.7 m/s); a wait longer than ``dvl_start_gap_s`` is coasted."""
+    for wait_s, moved in ((2.6, True), (8.0, False)):
+        msgs = stream(duration_s=30.0, gnss_until_s=0.5, dvl_from_s=wait_s)
+        _ft, sols = run(msgs)
+        start = next(m for m in msgs if isinstance(m, GnssFix))
+        first = sols[0]
+        n, e, _ = g.geodetic_to_ned(math.radians(first.lat_deg or 0.0),
+                                    math.radians(first.lon_deg or 0.0), 0.0,
+                                    math.radians(start.lat_deg or 0.0),
+                                    math.radians(start.lon_deg or 0.0), 0.0)
+        dr = SPEED * (first.t_valid - start.t_valid)  # 1.3 m, 4 m
+        assert math.hypot(n, e) == pytest.approx(dr if moved else 0.0, abs=0.1)
+
+
 def _distance(a: Solution, b: Solution) -> float:
     n, e, _ = g.geodetic_to_ned(math.radians(b.lat_deg or 0.0), math.radians(b.lon_deg or 0.0),
                                 0.0, math.radians(a.lat_deg or 0.0),

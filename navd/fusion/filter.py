@@ -840,12 +840,14 @@ class FusionTracker(_TrackerBase):
 
     def _propagate(self, s: ekf.FilterState, t: float, d: _Dvl | None) -> ekf.FilterState:
         m = d.motion if d is not None else None
+        # the first sample since the start may be dead-reckoned back to the fix the filter
+        # started on (the paper's USBL start) over a short wait for the first ping
+        gap = self.fusion.dvl_start_gap_s if s.mode == "" else self.config.dvl_max_gap_s
         if (
             m is not None
             and (m.u_ned is not None or m.u_water is not None)
             and s.mode in ("", "coast")
-            and t - (s.t if s.coasting_since is None else s.coasting_since)
-            > self.config.dvl_max_gap_s
+            and t - (s.t if s.coasting_since is None else s.coasting_since) > gap
         ):
             # the first sample after a silence (or the first of all, long after the fix the
             # filter started on): no DVL says how the vehicle moved meanwhile, so the gap
