@@ -340,6 +340,8 @@ filter:
   # the vehicle's own GNSS (an nmea port with options: {antenna: vehicle}) as fixes
   vehicle_gnss: true
   gnss_uere_m: 1.5               # without a GST: sigma per axis = HDOP x this
+  gnss_uere_rtk_fixed_m: 0.02    # the same for RTK fixed (GGA quality 4)
+  gnss_uere_rtk_float_m: 0.5     # the same for RTK float (GGA quality 5)
   gnss_max_depth_m: 0.5          # refused while a depth GAUGE says deeper (never an integrated depth)
   wave_sigma_m: 0.3              # the surface a GNSS fix (no gauge) or a surface vehicle observes
   gnss_gate_chi2: 13.82

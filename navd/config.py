@@ -611,7 +611,15 @@ class FusionConfig:
     vehicle_gnss: bool = True
     """Fuse the vehicle's own GNSS (an ``antenna: vehicle`` NMEA port) as absolute fixes."""
     gnss_uere_m: float = 1.5
-    """Without a GST: a vehicle GNSS fix's sigma per axis = HDOP x this (m)."""
+    """Without a GST: a vehicle GNSS fix's sigma per axis = HDOP x this (m). 1.5: gpsd's
+    differential figure (``H_UERE_WITH_DGPS``: 3.75 m at 95 % horizontally, the radius
+    of 2.45 sigma per axis)."""
+    gnss_uere_rtk_fixed_m: float = 0.02
+    """The same for an RTK fixed solution (GGA quality 4): centimetres (a u-blox F9P's
+    datasheet: 0.01 m + 1 ppm CEP), not the differential metre and a half."""
+    gnss_uere_rtk_float_m: float = 0.5
+    """The same for an RTK float solution (GGA quality 5): decimetres while the ambiguities
+    are unresolved."""
     gnss_max_depth_m: float = 0.5
     """A vehicle GNSS fix is ignored while a depth gauge says the vehicle is deeper than
     this (m). Never gated on a depth no gauge measured: a valid fix is itself evidence that

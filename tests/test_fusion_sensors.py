@@ -30,7 +30,7 @@ from navd import magnetic
 from navd.config import FusionConfig
 from navd.fusion import ekf
 from navd.fusion.filter import FusionTracker
-from navd.fusion.fixes import usbl_noise
+from navd.fusion.fixes import gnss_noise, usbl_noise
 from navd.solution import Solution
 from navd.tracker import TrackerConfig
 from tests.test_fusion import T0, horiz_error, run, stream, truth_at
@@ -298,6 +298,17 @@ def test_vehicle_gnss_is_a_position_source_at_the_surface() -> None:
     assert rms(sols, 120.0) < 0.7  # 1 Hz fixes of 1.5 m
     nis = ft.counters()["nis"]["gnss"]
     assert 1.5 < nis["mean"] < 2.5  # the DVL's configured noise is twice its true noise
+
+
+@pytest.mark.parametrize(("quality", "sigma_m"), [(1, 1.2), (2, 1.2), (4, 0.016), (5, 0.4)])
+def test_a_gnss_fix_without_gst_weighed_by_its_quality(quality: int, sigma_m: float) -> None:
+    """HDOP x a UERE per GGA quality: gpsd's differential 1.5 m for GPS and DGPS, an RTK
+    fixed solution's centimetres, a float one's decimetres (before: RTK weighed as 1.2 m,
+    a 5 Hz RTK float boat's NIS 0.17, its NEES 0.15: bench/sensor_sets.py)."""
+    fix = GnssFix(T0, T0, 10.0, 20.0, quality, 12, 0.8, antenna="vehicle")
+    noise = gnss_noise(FusionConfig(), fix, None)
+    assert noise is not None and noise.sigma_m == pytest.approx(sigma_m)
+    assert noise.cov[0, 0] == noise.cov[1, 1] == pytest.approx(sigma_m**2)
 
 
 def test_vehicle_gnss_gated_and_ignored_below_its_depth() -> None:

@@ -10,7 +10,8 @@
   with the ship's heading) to the estimate. Never below ``usbl_sigma_min_m``: no telegram
   resolves a position better than its last digit ($PTSAG: 1e-5 minute, 1.85 cm north).
 - **Vehicle GNSS** (``GnssFix.antenna == "vehicle"``): the GST's latitude and longitude
-  sigmas when a GST of the same epoch came with it, else HDOP x ``gnss_uere_m``.
+  sigmas when a GST of the same epoch came with it, else HDOP x ``gnss_uere_m`` (RTK
+  fixed and float, GGA quality 4 and 5: their own UERE).
 """
 
 from __future__ import annotations
@@ -94,6 +95,11 @@ def transducer_ecef(
     return g.geodetic_to_ecef_f(lat1, lon1, h1)
 
 
+#: GGA fix quality (NMEA 0183) -> the FusionConfig key of its UERE; any other quality
+#: (1 GPS, 2 DGPS, ...) takes ``gnss_uere_m``
+_UERE_BY_QUALITY = {4: "gnss_uere_rtk_fixed_m", 5: "gnss_uere_rtk_float_m"}
+
+
 def gnss_noise(f: FusionConfig, m: GnssFix, gst: GnssErrorStats | None) -> FixNoise | None:
     """The covariance of a vehicle GNSS fix, or None when neither a GST nor an HDOP
     gives one."""
@@ -103,6 +109,7 @@ def gnss_noise(f: FusionConfig, m: GnssFix, gst: GnssErrorStats | None) -> FixNo
         if math.isfinite(sn) and math.isfinite(se):
             return FixNoise(np.diag([sn * sn, se * se]), max(sn, se), "gst")
     if m.hdop is not None and math.isfinite(m.hdop) and m.hdop > 0.0:
-        sigma = max(m.hdop * f.gnss_uere_m, floor)
+        uere = _UERE_BY_QUALITY.get(m.quality or 0)
+        sigma = max(m.hdop * (getattr(f, uere) if uere else f.gnss_uere_m), floor)
         return FixNoise(np.eye(2) * sigma * sigma, sigma, "hdop")
     return None
