@@ -420,7 +420,8 @@ class MavlinkOutputConfig:
     component_id: int = _check(_between(1, 255), 194)
     #: GPS_INPUT satellites_visible while there is a fix (ArduSub takes a fix with > 6)
     satellites: int = _check(_between(0, 255), 10)
-    #: GPS_INPUT speed_accuracy (m/s): navd's solution carries no velocity sigma yet
+    #: GPS_INPUT speed_accuracy (m/s) where the solution carries no velocity sigma (the
+    #: dead-reckoning tracker; the fusion filter gives its own)
     speed_accuracy_mps: float = _check(_positive, 0.05)
     #: GPS_INPUT hdop / vdop = the horizontal DRMS / the vertical sigma (m) over this
     hdop_scale_m: float = _check(_positive, 1.0)

@@ -30,6 +30,9 @@ class Solution:
     vel_ned_mps: Vec3 | None = None
     geoid_sep_m: float | None = None
     mode: str = "no_fix"
+    #: 1-sigma of the horizontal velocity (m/s, the DRMS of north and east), where the
+    #: tracker knows it (the fusion filter's covariance); MAVLink's ``speed_accuracy``
+    sigma_speed_mps: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -258,3 +258,16 @@ def test_a_ship_compass_hdg_is_a_true_heading() -> None:
     ft.on_message(MagneticHeading(T0 + 3, T0 + 3, 100.0, None, None, None))
     decl = magnetic.declination(math.degrees(LAT0), math.degrees(LON0), T0 + 2).deg
     assert math.degrees(ft.ship.heading(T0 + 3) or 0.0) == pytest.approx(100.0 + decl)
+
+
+def test_the_solution_carries_the_velocity_sigma() -> None:
+    """Each fused solution's sigma_speed_mps (MAVLink's speed_accuracy): on the bottom
+    track the DVL's noise plus the scale's and heading bias's share (here mostly the
+    compass's 8 deg prior: 0.07 m/s at 0.5 m/s), larger once the DVL has stopped and the
+    fixes alone hold the velocity."""
+    msgs = stream(duration_s=400.0, gnss_until_s=10.0, gnss_after_s=330.0, dvl_until_s=300.0)
+    _ft, sols = run(msgs)
+    on_dvl = [s.sigma_speed_mps for s in sols if 100.0 < s.t_valid - T0 < 290.0]
+    held = [s.sigma_speed_mps for s in sols if s.t_valid - T0 > 330.0]
+    assert on_dvl and all(x is not None and 0.005 < x < 0.1 for x in on_dvl)
+    assert held and all(x is not None and x > max(on_dvl) for x in held)  # type: ignore[operator]

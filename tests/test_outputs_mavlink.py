@@ -66,6 +66,16 @@ def test_gps_input_carries_the_solution() -> None:
     assert origin.latitude == gi.lat and origin.altitude == 0
 
 
+def test_speed_accuracy_is_the_filters_velocity_sigma() -> None:
+    """GPS_INPUT speed_accuracy: the solution's own velocity sigma (the fusion filter's),
+    the configured figure only where the tracker gives none."""
+    fmt = MavlinkFormatter(speed_accuracy_mps=0.05)
+    gi = decode(fmt.tick(T + 0.1, sol(sigma_speed_mps=0.0123)))[-1]
+    assert gi.get_type() == "GPS_INPUT" and gi.speed_accuracy == pytest.approx(0.0123)
+    gi = decode(fmt.tick(T + 0.4, sol(T + 0.3)))[-1]
+    assert gi.speed_accuracy == pytest.approx(0.05)
+
+
 def test_gps_week_against_a_known_date() -> None:
     """2024-06-01 is a Saturday of GPS week 2316 (2024-05-26 Sunday starts it): 6 days,
     12 h and the 18 leap seconds into the week."""

@@ -639,6 +639,25 @@ def sigmas_ned(state: FilterState) -> Vec3:
     )
 
 
+def sigma_speed(state: FilterState) -> float | None:
+    """1-sigma (DRMS) of the horizontal velocity the state reports: the held velocity's
+    error (coasting: all of it; on the DVL: that sample's noise), and on the DVL the scale's
+    and the heading bias's share of ``s Rz(-b) u`` (the current's too on the water track).
+    None without a velocity."""
+    v = state.vel_ned_mps
+    if v is None:
+        return None
+    P = state.P
+    var = float(P[IDX_VN, IDX_VN] + P[IDX_VE, IDX_VE])
+    if state.mode in ("bottom", "water"):
+        s = state.scale if state.scale != 0.0 else 1.0
+        var += (v[0] * v[0] + v[1] * v[1]) * (float(P[IDX_S, IDX_S]) / (s * s)
+                                              + float(P[IDX_B, IDX_B]))
+        if state.mode == "water":
+            var += float(P[IDX_CN, IDX_CN] + P[IDX_CE, IDX_CE])
+    return math.sqrt(max(var, 0.0))
+
+
 def ellipse_covariance(
     sigma_major_m: float, sigma_minor_m: float, orientation_deg: float | None
 ) -> np.ndarray:

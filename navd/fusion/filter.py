@@ -1332,6 +1332,7 @@ class FusionTracker(_TrackerBase):
             vel_ned_mps=s.vel_ned_mps,
             geoid_sep_m=gs,
             mode=mode or self._mode(s, d),
+            sigma_speed_mps=ekf.sigma_speed(s),
         )
 
     def finish(self) -> None:

@@ -16,8 +16,9 @@ What each frame carries (docs/ardusub.md has the autopilot's side):
   one older than ``max_age_s``: still sent, with every field but the time flagged
   ignored), lat/lon (degE7), ``alt`` = -depth (m above the sea surface), ``vn ve vd`` (m/s),
   ``horiz_accuracy`` = hypot(sigma north, sigma east) (the horizontal DRMS, m),
-  ``vert_accuracy`` = sigma down, ``speed_accuracy`` = the configured figure (navd's
-  solution has no velocity sigma), ``hdop``/``vdop`` = those over ``hdop_scale_m``,
+  ``vert_accuracy`` = sigma down, ``speed_accuracy`` = navd's velocity sigma (the fusion
+  filter's; the configured figure where the tracker has none), ``hdop``/``vdop`` = those
+  over ``hdop_scale_m``,
   ``satellites_visible`` the configured count while fixed, ``yaw`` the heading in cdeg with
   0 sent as 36000 (0 means "no yaw"), configurable ``gps_id``.
 - **GLOBAL_VISION_POSITION_ESTIMATE** (#101) / **ODOMETRY** (#331): the position north,
@@ -195,8 +196,14 @@ class MavlinkFormatter:
             round(sol.t_valid * 1e6), self.gps_id, ignore, ms, week, fix,
             round(sol.lat_deg * 1e7), round(_wrap180(sol.lon_deg) * 1e7),  # type: ignore[operator]
             alt or 0.0, (hacc or 0.0) / self.hdop_scale_m, (sd or 0.0) / self.hdop_scale_m,
-            vn, ve, vd, self.speed_accuracy_mps, hacc or 0.0, sd or 0.0, self.satellites, yaw,
+            vn, ve, vd, self._speed_accuracy(sol), hacc or 0.0, sd or 0.0, self.satellites, yaw,
         )  # fmt: skip
+
+    def _speed_accuracy(self, sol: Solution) -> float:
+        """navd's velocity sigma (m/s), or the configured figure where the solution has
+        none (the dead-reckoning tracker)."""
+        sigma = _f(sol.sigma_speed_mps)
+        return sigma if sigma is not None else self.speed_accuracy_mps
 
     @staticmethod
     def _alt(sol: Solution) -> float | None:
