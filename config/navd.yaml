@@ -322,6 +322,7 @@ filter:
   water_sigma_mps: 0.01          # water-track white noise per axis
   current_sigma0_mps: 0.15       # the current (a state): its prior, per axis
   current_rw_mps_per_sqrt_s: 0.002  # the current's random walk
+  current_bleed_s: 60.0          # the position a current measured at the bottom corrects: shown bled in, not as a step
   current_gate_chi2: 13.82       # gate on each ping's bottom minus water track
   dvl_start_gap_s: 5.0           # the first DVL sample up to this long after the start fix is dead-reckoned back to it
   dvl_absent_s: 1.0              # no DVL sample for this long: coast on the IMU's clock

@@ -557,6 +557,11 @@ class FusionConfig:
     minus water track on every ping with both, corrected by the fixes while coasting."""
     current_rw_mps_per_sqrt_s: float = 0.002
     """Random walk of the current (m/s/sqrt(s))."""
+    current_bleed_s: float = 60.0
+    """A current measured at the bottom corrects the position integrated on the water track
+    before it (the state moves at once: the gates, the smoother and every later step use
+    it), but the solutions show that correction bled in with this time constant (s): no
+    step at the first bottom-track ping (0: shown at once)."""
     current_gate_chi2: float = 13.82
     """Gate on a ping's bottom-minus-water-track NIS (2 dof)."""
     depth_rate_window_s: float = 2.0
@@ -702,6 +707,7 @@ _MAY_BE_ZERO = frozenset(
         "coast_accel_mps2",
         "heading_sigma_deg",
         "current_rw_mps_per_sqrt_s",
+        "current_bleed_s",
         "wave_sigma_m",
         "dvl_attitude_heading_bias_sigma0_deg",
         "dvl_vertical_sigma_mps",

@@ -215,6 +215,22 @@ def test_no_step_at_the_first_bottom_track_ping_after_water_track() -> None:
     assert ft.state is not None and ft.state.current_ned_mps[0] == pytest.approx(0.1, abs=0.02)
 
 
+def test_the_current_measured_at_the_bottom_corrects_the_water_track_phase() -> None:
+    """The same descent: the current the bottom-track pings measure corrects the position
+    integrated on the water track before them. The smoothed track has it where it belongs
+    and the forward track bleeds it in (``current_bleed_s``) instead of keeping the error
+    (before: both 19.6 m off to the end, the correction a consider update lost)."""
+    msgs = stream(duration_s=400.0, gnss_until_s=0.5, water_until_s=200.0,
+                  current_ne_mps=(0.1, 0.0))
+    ft, sols = run(msgs, record_for_smoother=True)
+    smoothed = [s for s in ft.smoothed() if s.lat_deg is not None]
+    assert max(error_m(s) for s in smoothed) < 1.5
+    assert error_m(sols[-1]) < 3.0  # 200 s after the first ping: e^-200/60 of 19.6 m, + noise
+    at_ping = [s for s in sols if 199.0 < s.t_valid - T0 < 201.0]
+    assert min(error_m(s) for s in at_ping) > 15.0  # shown bled in, not as a step
+    assert all((s.sigma_north_m or 0.0) > 10.0 for s in at_ping)  # and its sigma says so
+
+
 def test_accepted_fixes_give_solutions_after_the_dvl_stops() -> None:
     """The DVL stops at 300 s (a glider at the surface); the GNSS fixes after that are
     accepted and each gives a fused solution (before: accepted, never in the track)."""

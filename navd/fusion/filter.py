@@ -124,6 +124,7 @@ def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
         current_rw_mps_per_sqrt_s=f.current_rw_mps_per_sqrt_s,
         vertical_mps=f.dvl_vertical_sigma_mps,
         vertical_scale=f.dvl_vertical_scale,
+        bleed_s=f.current_bleed_s,
     )
 
 
@@ -1317,12 +1318,17 @@ class FusionTracker(_TrackerBase):
         heading = None
         if d is not None and d.heading_deg is not None:
             heading = (d.heading_deg - s.heading_bias_rad * _R2D) % 360.0
+        lat, lon, h = s.lat_rad, s.lon_rad, s.h_m
+        bn, be, bd = s.bleed_ned_m
+        if bn or be or bd:  # a correction not shown yet: where the track was, sigma covering it
+            lat, lon, h = g.ned_to_geodetic(bn, be, bd, lat, lon, h)
+            sn, se, sd = math.hypot(sn, bn), math.hypot(se, be), math.hypot(sd, bd)
         return Solution(
             t_valid=s.t,
-            lat_deg=s.lat_rad * _R2D,
-            lon_deg=s.lon_rad * _R2D,
-            depth_m=gs - s.h_m,
-            height_ellipsoid_m=s.h_m,
+            lat_deg=lat * _R2D,
+            lon_deg=lon * _R2D,
+            depth_m=gs - h,
+            height_ellipsoid_m=h,
             sigma_north_m=sn,
             sigma_east_m=se,
             sigma_down_m=sd,

@@ -30,7 +30,7 @@ from typing import IO, Any, Generic, TypeVar
 import numpy as np
 
 from navd import geodesy
-from navd.fusion.ekf import IDX_B, IDX_S, N_STATE, FilterState, apply_correction
+from navd.fusion.ekf import IDX_B, IDX_S, N_STATE, FilterState, apply_correction, replace
 
 
 def state_difference(a: FilterState, b: FilterState) -> np.ndarray:
@@ -72,7 +72,15 @@ def rts_step(xf: FilterState, xp1: FilterState, xs1: FilterState) -> FilterState
         C = xf.P @ F.T @ np.linalg.pinv(Pp, hermitian=True)
     dx = C @ state_difference(xs1, xp1)
     P = xf.P + C @ (xs1.P - Pp) @ C.T
-    return apply_correction(xf, dx, P)
+    return unbled(apply_correction(xf, dx, P))
+
+
+def unbled(s: FilterState) -> FilterState:
+    """The smoothed track shows every correction where it belongs: nothing bled in."""
+    return s if s.bleed_ned_m == _NO_BLEED else replace(s, bleed_ned_m=_NO_BLEED)
+
+
+_NO_BLEED = (0.0, 0.0, 0.0)
 
 
 def rts_smooth(
@@ -82,7 +90,7 @@ def rts_smooth(
     n = len(posteriors)
     if n == 0:
         return []
-    out: list[FilterState] = [posteriors[-1]] * n
+    out: list[FilterState] = [unbled(posteriors[-1])] * n
     for k in range(n - 2, -1, -1):
         out[k] = rts_step(posteriors[k], priors[k + 1], out[k + 1])
     return out
@@ -183,7 +191,7 @@ class SmootherSteps(Generic[T]):
                 steps = self._chunk(i)
                 res: list[T] = []
                 for prior, post, dvl in reversed(steps):
-                    s = post if nxt is None else rts_step(post, nxt[0], nxt[1])
+                    s = unbled(post) if nxt is None else rts_step(post, nxt[0], nxt[1])
                     res.append(convert(s, dvl))
                     nxt = (prior, s)
                 if res:
