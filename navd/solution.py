@@ -33,6 +33,9 @@ class Solution:
     #: 1-sigma of the horizontal velocity (m/s, the DRMS of north and east), where the
     #: tracker knows it (the fusion filter's covariance); MAVLink's ``speed_accuracy``
     sigma_speed_mps: float | None = None
+    #: the tracker's position resets so far (the fusion filter's re-acquisitions): MAVLink's
+    #: vision ``reset_counter`` follows it
+    resets: int = 0
 
 
 @dataclass(frozen=True, slots=True)

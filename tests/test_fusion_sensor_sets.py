@@ -152,6 +152,8 @@ def test_gnss_fixes_reacquire_like_usbl() -> None:
     assert src["reacquired"] == 1 and src["rejected"] == {"gate": 4}  # reacquire_after 5
     assert src["accepted"] == src["received"] - 4
     assert error_m(sols[-1]) < 1.0
+    # each solution says how many times the filter reset (MAVLink's reset_counter)
+    assert sols[0].resets == 0 and sols[-1].resets == 1
 
 
 def _shifted(m: GnssFix, north_m: float) -> GnssFix:

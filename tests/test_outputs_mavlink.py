@@ -143,6 +143,9 @@ def test_vision_position_and_the_reset_counter() -> None:
     assert decode(fmt.tick(T + 2.2, sol(T + 2.2, mode="no_fix"))) == []
     [v3] = decode(fmt.tick(T + 2.4, sol(T + 2.4, lat_deg=lat1 + 20 / 111_000.0)))
     assert v3.reset_counter == 2
+    # the filter says it re-acquired (Solution.resets), however small the move
+    [v4] = decode(fmt.tick(T + 2.6, sol(T + 2.6, lat_deg=lat1 + 20 / 111_000.0, resets=1)))
+    assert v4.reset_counter == 3
 
 
 def test_odometry() -> None:

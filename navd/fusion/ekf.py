@@ -138,6 +138,8 @@ class FilterState:
     #: does not step at the first bottom-track ping while the state (its gating, the
     #: smoother) has the information
     bleed_ned_m: Vec3 = (0.0, 0.0, 0.0)
+    #: re-acquisitions so far (the position reset on a run of consistent fixes)
+    resets: int = 0
 
 
 def replace(state: FilterState, **changes: Any) -> FilterState:

@@ -1247,7 +1247,7 @@ class FusionTracker(_TrackerBase):
             if fix.surface_h is not None:
                 state = self._surface_height(state, fix.surface_h, m.t_valid)
             return replace(state, rejected=(), t_last_fix=m.t_valid, fixes_since_start=1,
-                           fix_origin=(lat, lon))
+                           fix_origin=(lat, lon), resets=s.resets + 1)
         return replace(s, rejected=recent)
 
     @staticmethod
@@ -1339,6 +1339,7 @@ class FusionTracker(_TrackerBase):
             geoid_sep_m=gs,
             mode=mode or self._mode(s, d),
             sigma_speed_mps=ekf.sigma_speed(s),
+            resets=s.resets,
         )
 
     def finish(self) -> None:

@@ -23,9 +23,9 @@ What each frame carries (docs/ardusub.md has the autopilot's side):
   0 sent as 36000 (0 means "no yaw"), configurable ``gps_id``.
 - **GLOBAL_VISION_POSITION_ESTIMATE** (#101) / **ODOMETRY** (#331): the position north,
   east, down of the origin (m), roll, pitch, yaw (rad), the pose covariance's diagonal
-  from the sigmas, ``reset_counter`` bumped on each re-acquisition (a position jump, or
-  ``fused`` again after a loss); ODOMETRY in MAV_FRAME_LOCAL_FRD with the body-frame
-  velocity in MAV_FRAME_BODY_FRD and a quaternion.
+  from the sigmas, ``reset_counter`` bumped on each re-acquisition (the filter's, a
+  position jump, or ``fused`` again after a loss); ODOMETRY in MAV_FRAME_LOCAL_FRD with
+  the body-frame velocity in MAV_FRAME_BODY_FRD and a quaternion.
 - **SET_GPS_GLOBAL_ORIGIN** (#48): once, at the first fused position (altitude 0: the
   sea surface), the origin of the vision path's local frame.
 - **HEARTBEAT** (#0) once a second: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
@@ -226,7 +226,7 @@ class MavlinkFormatter:
         prev = self._prev
         if prev is None or not fixed:
             return False
-        if not self._prev_fixed:
+        if not self._prev_fixed or sol.resets != prev.resets:  # the filter re-acquired
             return True
         dt = sol.t_valid - prev.t_valid
         v = prev.vel_ned_mps if prev.vel_ned_mps is not None else (0.0, 0.0, 0.0)
