@@ -672,22 +672,28 @@ def _gga_sod(data: bytes) -> float | None:
 def nmea_latency(res: RunResult, sols: Solutions) -> dict[str, Any]:
     """DVL write -> the first NMEA datagram reflecting it. NMEA datagram i is the same
     solution as JSON solution i (both targets are sent in the same tracker step); checked
-    on the GGA time (10 ms on the wire) against the JSON t_valid."""
+    on the GGA time (10 ms on the wire) against the JSON t_valid. A datagram that matches
+    no solution ahead (the NMEA target's no-fix status sentences before the first
+    solution: ``Pipeline.status_outputs``) is counted ``unpaired`` and skipped, without
+    losing its place in the solutions."""
     own: dict[int, int] = {}
     mismatched = 0
     j = 0
+    docs = sols.docs
     for t, data in res.received.get("nmea", []):
         sod = _gga_sod(data)
-        while j < len(sols.docs):
-            tv = sols.docs[j]["t_valid_unix"] % 86400.0
-            diff = abs((sod if sod is not None else -1e9) - tv)
-            diff = min(diff, 86400.0 - diff)
-            if diff <= 0.0151:
-                break
-            j += 1
+        if sod is None:
             mismatched += 1
-        if j >= len(sols.docs):
-            break
+            continue
+        for i in range(j, min(len(docs), j + 64)):  # the solutions sent around it
+            tv = docs[i]["t_valid_unix"] % 86400.0
+            diff = abs(sod - tv)
+            if min(diff, 86400.0 - diff) <= 0.0151:
+                break
+        else:
+            mismatched += 1
+            continue
+        j = i
         k = sols.dvl_k[j]
         if k is not None and k not in own:
             own[k] = t

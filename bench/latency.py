@@ -44,6 +44,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _rig
 
 GOAL_P99_MS = {1.0: 1.0, 10.0: 5.0}
+#: issue 23, at 1x: the daemon's own stamp -> datagram p50 (ms), and DVL -> JSON p50 over
+#: gpsd's GGA -> TPV p50 in the same run
+GOAL_STAMP_P50_MS = 0.25
+GOAL_GPSD_RATIO_P50 = 2.0
+
+
+def issue23_goals(stamp_p50: float, ratio_p50: float | None) -> str:
+    """Issue 23's two p50 goals at 1x, as one line."""
+    ok = "MET" if stamp_p50 <= GOAL_STAMP_P50_MS else "MISSED"
+    line = f"goal (issue 23) stamp -> datagram p50 <= {GOAL_STAMP_P50_MS:g} ms: {ok} ({stamp_p50:.3f} ms)"
+    if ratio_p50 is not None:
+        ok = "MET" if ratio_p50 <= GOAL_GPSD_RATIO_P50 else "MISSED"
+        line += f"; DVL -> JSON p50 <= {GOAL_GPSD_RATIO_P50:g}x gpsd: {ok} ({ratio_p50:.2f}x)"
+    return line
 
 
 def measure(
@@ -115,6 +129,9 @@ def report(r: dict[str, Any]) -> None:
             slower = r["ratio"]["p99"] > 1.0 or r["ratio"]["p50"] > 1.0
             line += f"; navd no slower than gpsd: {'MISSED' if slower else 'MET'}"
         print(line)
+    if s < 5:
+        print(issue23_goals(d["stamp_to_datagram"]["p50"],
+                            r["ratio"]["p50"] if "ratio" in r else None))
 
 
 def medians(runs: list[dict[str, Any]]) -> None:
@@ -144,6 +161,11 @@ def medians(runs: list[dict[str, Any]]) -> None:
                 for p in ("p50", "p99", "p99.9")
             )
         )
+    if runs[0]["scale"] < 5:
+        stamp = statistics.median(r["dvl"]["stamp_to_datagram"]["p50"] for r in runs)
+        ratio = (statistics.median(r["ratio"]["p50"] for r in runs)
+                 if all("ratio" in r for r in runs) else None)
+        print(issue23_goals(stamp, ratio) + f" (medians of {len(runs)} runs)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -36,6 +36,8 @@ import _rig
 import latency
 
 GOAL_CPU_PCT = 2.0
+#: issue 23: <= 1.5 % of a core at 1x with every port read on arrival (no ``--poll``)
+GOAL_CPU_PCT_ARRIVAL = 1.5
 GOAL_RSS_MB = 60.0
 
 
@@ -140,6 +142,10 @@ def report(r: dict[str, Any]) -> None:
             f"goal CPU <= {GOAL_CPU_PCT:g} %: {'MET' if cpu_ok else 'MISSED'}; "
             f"RSS (VmHWM) <= {GOAL_RSS_MB:g} MB: {'MET' if rss_ok else 'MISSED'}"
         )
+        if not r.get("poll"):
+            ok = r["cpu_pct"] <= GOAL_CPU_PCT_ARRIVAL
+            print(f"goal (issue 23) CPU <= {GOAL_CPU_PCT_ARRIVAL:g} % with every port read on "
+                  f"arrival: {'MET' if ok else 'MISSED'} ({r['cpu_pct']:.2f} %)")
     else:
         print(
             f"goal no overflow, nothing lost: {'MET' if a.get('ok') else 'MISSED'}; "
@@ -192,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"{med['rss_mb_end']:.1f} MB, VmHWM {med['hwm_mb']:.1f} MB, DVL p99 "
                 f"{p99:.3f} ms; runs with a loss/overflow: {lost}"
             )
+            if runs[0]["scale"] < 5 and not runs[0].get("poll"):
+                ok = med["cpu_pct"] <= GOAL_CPU_PCT_ARRIVAL
+                print(f"goal (issue 23) CPU <= {GOAL_CPU_PCT_ARRIVAL:g} % with every port read "
+                      f"on arrival: {'MET' if ok else 'MISSED'} (median {med['cpu_pct']:.2f} %)")
     if a.json:
         a.json.write_text(json.dumps({"machine": m, "runs": results}, indent=1))
     return 0

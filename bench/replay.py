@@ -1,6 +1,6 @@
 """Replay figures: in-process speed and pty schedule accuracy. Prints them.
 
-    .venv/bin/python bench/replay.py [--runs 5] [--no-long] [--pty-seconds 10]
+    .venv/bin/python bench/replay.py [--runs 5] [--no-long] [--no-whole] [--pty-seconds 10]
 
 1. ``--speed max`` (in process, the daemon's decoders + pipeline + tracker): x real time
    and messages/s, median of ``--runs`` runs, on the bundled demo capture
@@ -15,6 +15,18 @@
    schedule: the machine's own wake-up lateness, the floor under any pacing.
    ``--pty-speed 1 --pty-seconds 600`` is the issue's 10 minutes at real time.
 
+3. ``navd replay`` of the 40-minute survey (survey-1000m, 2,400 s) as a whole process,
+   the way a navigator runs it (``navd replay DIR -q --track track.csv``: interpreter
+   start, imports, the capture, the fusion filter, the track file and the error against
+   the capture's truth), and the same with ``--smooth``, alternated, ``--whole-runs``
+   each: x real time on wall and on CPU time (the process's user + system), and the
+   smoother's share on top of the forward replay. Issue 23's goals: >= x1,000 real time,
+   the smoother <= 25 % on top (``--no-whole`` skips it).
+
+The in-process figures are printed on wall time and, beside it, on the process's CPU time
+(``time.process_time``), which another job on the machine disturbs far less; issue 23's
+goal there is <= 1.0 ms per second of dive on the demo capture.
+
 With ``--speed max`` the profile of where the time goes is printed too: the same replay
 cut into its stages (read + merge the capture; each port's decoder fed chunk by chunk; the
 tracker fed the messages in arrival order; the output formatters), each timed alone, best
@@ -25,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -41,21 +54,77 @@ from navd.replay.inprocess import replay_in_process  # noqa: E402
 from navd.replay.input import build_config, open_input  # noqa: E402
 
 DEMO = ROOT / "fixtures" / "sim" / "demo"
+#: issue 23's goals: in process, ms per second of dive (demo); whole process, x real time
+#: (survey-1000m); the smoother's share on top of the forward replay
+GOAL_MS_PER_S = 1.0
+GOAL_WHOLE_X = 1000.0
+GOAL_SMOOTH_SHARE = 0.25
 
 
-def speed_max(capture: Path, config: str | None, runs: int) -> None:
+def speed_max(capture: Path, config: str | None, runs: int, goal: bool = False) -> None:
     inp = open_input(capture)
     cfg = build_config(inp, config)
-    xs, mps = [], []
+    xs, mps, cpu = [], [], []
     for _ in range(runs):
+        c0 = time.process_time()
         res = replay_in_process(cfg, open_input(capture).chunks(), dead_reckoning=False)
+        cpu.append(time.process_time() - c0)
         xs.append(res.speed_x)
         mps.append(res.total_messages / res.wall_s)
     kind = type(res.tracker).__name__
-    print(f"  {capture.name}: {res.duration_s:.0f} s recorded, {res.total_messages} messages, "
+    dur = res.duration_s
+    print(f"  {capture.name}: {dur:.0f} s recorded, {res.total_messages} messages, "
           f"{res.chunks} chunks, tracker {kind}")
     print(f"    x{statistics.median(xs):.0f} real time (min x{min(xs):.0f}, max x{max(xs):.0f}), "
           f"{statistics.median(mps):.0f} messages/s  (median of {runs})")
+    ms_wall = dur / statistics.median(xs) / dur * 1e3
+    ms_cpu = statistics.median(cpu) / dur * 1e3
+    print(f"    per second of dive: {ms_wall:.3f} ms wall, {ms_cpu:.3f} ms CPU "
+          f"(x{dur / statistics.median(cpu):.0f} on CPU time; median of {runs})")
+    if goal:
+        ok = "MET" if ms_cpu <= GOAL_MS_PER_S else "MISSED"
+        print(f"    goal (issue 23) <= {GOAL_MS_PER_S:g} ms per s of dive: {ok} "
+              f"({ms_cpu:.3f} ms CPU, {ms_wall:.3f} ms wall)")
+
+
+def whole_process(capture: Path, runs: int) -> None:
+    """``navd replay CAPTURE -q --track T`` and the same with ``--smooth``, alternated:
+    wall and CPU time of the whole process (module doc, 3.)."""
+    from navd.replay.input import total_duration
+
+    dur = total_duration(open_input(capture)) or 0.0
+    exe = str(Path(sys.executable).with_name("navd"))
+    with tempfile.TemporaryDirectory() as tmp:
+        times: dict[str, list[tuple[float, float]]] = {"forward": [], "smooth": []}
+        for _ in range(runs):
+            for kind, extra in (("forward", []), ("smooth", ["--smooth"])):
+                cmd = [exe, "replay", str(capture), "-q", "--track", str(Path(tmp) / "t.csv"),
+                       *extra]
+                t0 = time.perf_counter()
+                proc = subprocess.Popen(cmd)
+                _pid, status, ru = os.wait4(proc.pid, 0)
+                wall = time.perf_counter() - t0
+                proc.returncode = os.waitstatus_to_exitcode(status)
+                if proc.returncode != 0:
+                    raise SystemExit(f"{' '.join(cmd)}: exit {proc.returncode}")
+                times[kind].append((wall, ru.ru_utime + ru.ru_stime))
+    print(f"  navd replay {capture.name} -q --track t.csv [--smooth]: {dur:.0f} s of dive, "
+          f"{runs} runs each, alternated")
+    med: dict[str, tuple[float, float]] = {}
+    for kind, ts in times.items():
+        w = statistics.median(t[0] for t in ts)
+        c = statistics.median(t[1] for t in ts)
+        med[kind] = (w, c)
+        print(f"    {kind:<8} {w:6.2f} s wall (x{dur / w:.0f} real time), {c:6.2f} s CPU "
+              f"(x{dur / c:.0f}); runs: " + ", ".join(f"{t[0]:.2f}/{t[1]:.2f}" for t in ts))
+    share_w = med["smooth"][0] / med["forward"][0] - 1.0
+    share_c = med["smooth"][1] / med["forward"][1] - 1.0
+    x_cpu = dur / med["forward"][1]
+    print(f"    the smoother on top: {share_w * 100:+.1f} % wall, {share_c * 100:+.1f} % CPU")
+    print(f"    goal (issue 23) >= x{GOAL_WHOLE_X:,.0f} real time as a whole process: "
+          f"{'MET' if x_cpu >= GOAL_WHOLE_X else 'MISSED'} (x{x_cpu:.0f} CPU, "
+          f"x{dur / med['forward'][0]:.0f} wall); smoother <= {GOAL_SMOOTH_SHARE:.0%} on top: "
+          f"{'MET' if share_c <= GOAL_SMOOTH_SHARE else 'MISSED'} ({share_c:+.1%} CPU)")
 
 
 def profile_stages(capture: Path, config: str | None, runs: int) -> None:
@@ -266,14 +335,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--no-long", action="store_true", help="skip the 40-minute dive")
+    ap.add_argument("--no-whole", action="store_true",
+                    help="skip the whole-process navd replay of the 40-minute dive")
+    ap.add_argument("--whole-runs", type=int, default=3)
     ap.add_argument("--pty-seconds", type=float, default=10.0)
     ap.add_argument("--pty-speed", type=float, default=10.0)
     a = ap.parse_args()
     print("navd replay --speed max (in process):")
-    speed_max(DEMO, str(DEMO / "navd.yaml"), a.runs)
+    speed_max(DEMO, str(DEMO / "navd.yaml"), a.runs, goal=True)
     profile_stages(DEMO, str(DEMO / "navd.yaml"), a.runs)
     demo_s = 240.0
-    need_long = not a.no_long or a.pty_seconds * a.pty_speed > demo_s
+    need_long = not a.no_long or not a.no_whole or a.pty_seconds * a.pty_speed > demo_s
     with tempfile.TemporaryDirectory() as tmp:
         long_capture = Path(tmp) / "survey-1000m"
         if need_long:
@@ -283,6 +355,9 @@ def main() -> int:
             run_scenario(scn, long_capture)
         if not a.no_long:
             speed_max(long_capture, None, max(1, a.runs // 2))
+        if not a.no_whole:
+            print("navd replay as a whole process:")
+            whole_process(long_capture, a.whole_runs)
         print(f"pty replay schedule accuracy (x{a.pty_speed:g}, cat readers, no daemon):")
         capture = long_capture if a.pty_seconds * a.pty_speed > demo_s else DEMO
         pty_accuracy(capture, a.pty_seconds, a.pty_speed)
