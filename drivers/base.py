@@ -80,12 +80,16 @@ class StreamBuffer:
     def __len__(self) -> int:
         return len(self.data)
 
-    def append(self, data: bytes, t_rx: float) -> None:
+    def append(self, data: bytes, t_rx: float) -> int:
+        """Add a chunk; returns the buffer's length after it."""
+        buf = self.data
+        size = len(buf)
         if not data:
-            return
-        self._offsets.append(self._start + len(self.data))
+            return size
+        self._offsets.append(self._start + size)
         self._times.append(t_rx)
-        self.data += data
+        buf += data
+        return size + len(data)
 
     def t_at(self, i: int = 0) -> float:
         """Arrival time of the byte at buffer index ``i``."""
@@ -98,8 +102,15 @@ class StreamBuffer:
     def consume(self, n: int) -> None:
         if n <= 0:
             return
-        n = min(n, len(self.data))
-        del self.data[:n]
+        data = self.data
+        size = len(data)
+        if n >= size:  # all of it (the usual: every frame in the buffer was decoded)
+            self._start += size
+            data.clear()
+            self._offsets.clear()
+            self._times.clear()
+            return
+        del data[:n]
         self._start += n
         # drop chunk records that lie entirely before the new start (keep the one we're in)
         k = bisect.bisect_right(self._offsets, self._start) - 1
@@ -131,31 +142,44 @@ class Decoder(ABC):
 
     def feed(self, data: bytes, t_rx: float) -> list[Message]:
         """Add a chunk received at ``t_rx`` (UNIX s) and return every completed message."""
-        self.stats.bytes_in += len(data)
+        stats = self.stats
+        stats.bytes_in += len(data)
         buf = self.buf
         if type(data) is not bytes:
             data = bytes(data)
-        buf.append(data, t_rx)
-        size = len(buf.data)
+        size = buf.append(data, t_rx)
         if size < buf.need or (
             size <= buf.line_max and b"\n" not in data and b"\r" not in data
         ):
             return []  # exactly what a decode pass would conclude: nothing complete yet
         buf.need = buf.line_max = 0
-        out: list[Message] = []
-        for _ in range(64):  # bounded: each failure drops a byte
-            try:
-                out.extend(self._decode())
-                break
-            except Exception as exc:  # a bug, never the input's fault: count, resync, go on
-                self.stats.count(f"internal:{type(exc).__name__}")
-                self.stats.parse_errors += 1
-                self.discard(1)
+        try:
+            out = list(self._decode())  # a list of its own, whatever _decode keeps
+        except Exception as exc:  # a bug, never the input's fault: count, resync, go on
+            out = self._after_bug(exc)
         # never hold more than one maximal frame
-        excess = len(self.buf) - self.max_frame
+        excess = len(buf.data) - self.max_frame
         if excess > 0:
             self.discard(excess)
-        self.stats.messages += len(out)
+        stats.messages += len(out)
+        return out
+
+    def _after_bug(self, exc: Exception) -> list[Message]:
+        """:meth:`feed` after ``_decode`` raised ``exc``: count it, drop a byte and decode
+        again, at most 64 passes in all (each failure drops a byte)."""
+        out: list[Message] = []
+        for _ in range(63):
+            self.stats.count(f"internal:{type(exc).__name__}")
+            self.stats.parse_errors += 1
+            self.discard(1)
+            try:
+                out.extend(self._decode())
+                return out
+            except Exception as again:  # the same: count, resync, go on
+                exc = again
+        self.stats.count(f"internal:{type(exc).__name__}")
+        self.stats.parse_errors += 1
+        self.discard(1)
         return out
 
     def _decode_lines(self, start: Callable[[bytes], int] | None) -> list[Message]:

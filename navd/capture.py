@@ -261,8 +261,17 @@ class CaptureReader:
             yield Chunk(t_ns, data)
 
     def records(self, block: int = 1 << 20) -> Iterator[tuple[int, bytes]]:
-        """``(t_rx_ns, data)`` of every record, read in blocks of ``block`` bytes (the fast
-        path replay uses: no per-record read call, no Chunk object)."""
+        """``(t_rx_ns, data)`` of every record, read in blocks of ``block`` bytes (no
+        per-record read call, no Chunk object)."""
+        for ts, datas in self.blocks(block):
+            yield from zip(ts, datas, strict=True)
+
+    def blocks(self, block: int = 1 << 20) -> Iterator[tuple[list[int], list[bytes]]]:
+        """The records as they are read, ``block`` bytes at a time: per block read, the
+        stamps (``t_rx_ns``) and the data of the records it completes, in file order
+        (replay's fast path: one generator step per block, not per record). Every list
+        holds at least one record; a truncated last record ends it as :meth:`records`
+        says."""
         f = self._f
         unpack_from = RECORD.unpack_from
         hsize = RECORD.size
@@ -270,15 +279,33 @@ class CaptureReader:
         pos = 0
         eof = False
         while True:
+            ts: list[int] = []
+            datas: list[bytes] = []
             if len(buf) - pos < hsize and not eof:
                 more = f.read(block)
                 eof = not more
                 buf = buf[pos:] + more
                 pos = 0
-            if len(buf) - pos < hsize:
-                if len(buf) > pos:
-                    self._truncated("record header")
-                return
+            n_buf = len(buf)
+            # every record wholly in the buffer
+            while n_buf - pos >= hsize:
+                t_ns, n = unpack_from(buf, pos)
+                end = pos + hsize + n
+                if end > n_buf or n > MAX_RECORD:
+                    break
+                ts.append(t_ns)
+                datas.append(buf[pos + hsize : end])
+                pos = end
+            if ts:
+                yield ts, datas
+                continue
+            # the record at pos is not whole in the buffer (or its length is corrupt)
+            if n_buf - pos < hsize:
+                if eof:
+                    if n_buf > pos:
+                        self._truncated("record header")
+                    return
+                continue  # read more
             t_ns, n = unpack_from(buf, pos)
             if n > MAX_RECORD:
                 self._truncated(f"record length {n} (corrupt)")
@@ -293,8 +320,6 @@ class CaptureReader:
             if end > len(buf):
                 self._truncated(f"record of {n} bytes, {len(buf) - pos - hsize} present")
                 return
-            yield t_ns, buf[pos + hsize : end]
-            pos = end
 
     def _truncated(self, what: str) -> None:
         self.truncated = True
@@ -364,24 +389,68 @@ def iter_merged(directory: str | os.PathLike[str]) -> Iterator[tuple[str, Chunk]
 
 def iter_merged_records(directory: str | os.PathLike[str],
                         quiet: bool = False) -> Iterator[tuple[str, int, bytes]]:
-    """:func:`iter_merged` as ``(port, t_rx_ns, data)`` tuples (replay's fast path);
-    ``quiet``: no warning line for a truncated last record (the caller says it)."""
+    """:func:`iter_merged` as ``(port, t_rx_ns, data)`` tuples; ``quiet``: no warning
+    line for a truncated last record (the caller says it)."""
+    return _merged(directory, quiet, False)  # type: ignore[return-value]
+
+
+def iter_merged_chunks(directory: str | os.PathLike[str],
+                       quiet: bool = False) -> Iterator[tuple[str, bytes, float]]:
+    """:func:`iter_merged` as ``(port, data, t_rx)`` with ``t_rx = t_rx_ns / 1e9`` (UNIX
+    s): what the pipeline is fed (replay's fast path)."""
+    return _merged(directory, quiet, True)  # type: ignore[return-value]
+
+
+def _merged(directory: str | os.PathLike[str], quiet: bool,
+            seconds: bool) -> Iterator[tuple[str, Any, Any]]:
+    """The k-way merge of every port's records by stamp, ties in manifest order, then in
+    file order: exactly ``heapq.merge`` of the ports' record streams (the same heap of
+    ``(stamp, port index)`` heads, so the same order for any input, sorted or not), in one
+    generator over each port's blocks (:meth:`CaptureReader.blocks`) instead of a
+    generator chain per record."""
     import heapq
-    from operator import itemgetter
 
     manifest = read_manifest(directory)
     readers: list[tuple[str, CaptureReader]] = []
     try:
         for name, info in manifest.ports.items():
             readers.append((name, CaptureReader(Path(directory) / info.file, quiet=quiet)))
-
-        def tagged(name: str, r: CaptureReader) -> Iterator[tuple[str, int, bytes]]:
-            for t_ns, data in r.records():
-                yield name, t_ns, data
-
-        # heapq.merge is stable: equal stamps come in manifest (iterable) order, then in
-        # file order
-        yield from heapq.merge(*(tagged(n, r) for n, r in readers), key=itemgetter(1))
+        names = [name for name, _ in readers]
+        its = [r.blocks() for _, r in readers]
+        # per port: its current block's stamps, data, (seconds) and the next index
+        cur: list[list[Any]] = []
+        heap: list[tuple[int, int]] = []
+        for idx, it in enumerate(its):
+            blk = next(it, None)
+            if blk is None:
+                cur.append([])
+                continue
+            ts, datas = blk
+            cur.append([ts, datas, [t / 1e9 for t in ts] if seconds else None, 0])
+            heap.append((ts[0], idx))
+        heapq.heapify(heap)
+        heapreplace, heappop = heapq.heapreplace, heapq.heappop
+        while heap:
+            t_ns, idx = heap[0]
+            c = cur[idx]
+            ts, datas, secs, k = c
+            if seconds:
+                yield names[idx], datas[k], secs[k]
+            else:
+                yield names[idx], t_ns, datas[k]
+            k += 1
+            if k == len(ts):
+                blk = next(its[idx], None)
+                if blk is None:
+                    heappop(heap)
+                    continue
+                ts, datas = blk
+                c[0], c[1] = ts, datas
+                if seconds:
+                    c[2] = [t / 1e9 for t in ts]
+                k = 0
+            c[3] = k
+            heapreplace(heap, (ts[k], idx))
     finally:
         for _, r in readers:
             r.close()

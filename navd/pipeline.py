@@ -178,6 +178,8 @@ class Pipeline:
         self.last_solution: Solution | None = None
         self.listeners: list[Listener] = list(listeners)
         self._errors = dict.fromkeys(self.decoders, 0)
+        #: per port, what a chunk touches: its health and its decoder (one lookup a chunk)
+        self._parts = {n: (self.health.sensors[n], d) for n, d in self.decoders.items()}
         self._rehook()
 
     def add_listener(self, listener: Listener) -> None:
@@ -199,16 +201,20 @@ class Pipeline:
 
     def decode(self, port: str, data: bytes, t_rx: float) -> list[Message]:
         """Bytes read from ``port`` at ``t_rx`` -> the messages they complete."""
-        if self.now is None or t_rx > self.now:
+        now = self.now
+        if now is None or t_rx > now:
             self.now = t_rx
-        s = self.health.sensors[port]
+        s, dec = self._parts[port]
         if self.assume_open and s.port_state != "open":
             self.health.on_port_state(port, "open", t_rx)
         s.on_chunk(len(data), t_rx)
-        dec = self.decoders[port]
         msgs = dec.feed(data, t_rx)
-        if msgs or self._on_error:
+        if msgs:
             self._decoded(port, s, dec, msgs, t_rx)
+        elif self._on_error:  # no message, but maybe new errors (most chunks: neither)
+            st = dec.stats
+            if st.checksum_errors + st.length_errors + st.parse_errors != self._errors[port]:
+                self._decoded(port, s, dec, msgs, t_rx)
         return msgs
 
     def _decoded(

@@ -50,6 +50,10 @@ SAMPLE_CAP = 2_500
 ZERO = -(1 << 30)
 #: a raw USBL telegram is kept this long (s of receive time) for the decision made on it
 RAW_KEEP_S = 600.0
+#: the tracker's decisions are taken out of its fix log this often (s of dive), those that
+#: are final handed to the products: each pass asks the tracker which are still undecided
+#: (a walk of its history), so not at every solution
+DRAIN_EVERY_S = 10.0
 
 
 # --------------------------------------------------------------------------- bounded series
@@ -494,7 +498,8 @@ class ReplayCollector(Listener):
     def on_messages(self, port: str, t_rx: float, msgs: list[Message]) -> None:
         n = len(msgs)
         self.counts[port] += n
-        self._port_timeline(port, t_rx).on_messages(t_rx, n)
+        tl = self.timeline[port] if self.t0 is not None else self._port_timeline(port, t_rx)
+        tl.on_messages(t_rx, n)
         if port in self._usbl_ports:
             for m in msgs:
                 if type(m) is UsblFix:
@@ -524,8 +529,7 @@ class ReplayCollector(Listener):
         for target, data in outputs:
             self.products.output(target, data)
         if self._records and sol.t_valid >= self._next_drain:
-            self.drain_fixes()
-            self._next_drain = sol.t_valid + 1.0
+            self.drain_due(sol.t_valid)
 
     def on_error(self, port: str, t_rx: float, n: int) -> None:
         self._port_timeline(port, t_rx).on_errors(t_rx, n)
@@ -547,6 +551,13 @@ class ReplayCollector(Listener):
             _t, old = self._raw_order.popleft()
             if old in self._raw and self._raw[old].t_rx < horizon:
                 del self._raw[old]
+
+    def drain_due(self, t: float) -> None:
+        """:meth:`drain_fixes` when :data:`DRAIN_EVERY_S` have passed since the last
+        pass (``t``: a solution's ``t_valid`` or a chunk's ``t_rx``)."""
+        if self._records and t >= self._next_drain:
+            self.drain_fixes()
+            self._next_drain = t + DRAIN_EVERY_S
 
     def drain_fixes(self, final: bool = False) -> None:
         """Take the decisions out of the tracker's fix log (all but its newest, which its
@@ -667,10 +678,12 @@ def replay_in_process(
         if t_first is None:
             t_first = t_rx
         t_last = t_rx
-        for msg in decode(port, data, t_rx):
-            track(port, msg)
-        if n_chunks % 512 == 0:
-            col.drain_fixes()
+        msgs = decode(port, data, t_rx)
+        if msgs:  # most chunks complete nothing
+            for msg in msgs:
+                track(port, msg)
+        if not n_chunks & 511:
+            col.drain_due(t_rx)
             if progress is not None:
                 progress.update(t_rx - t_first, sum(col.counts.values()),
                                 time.perf_counter() - wall0)

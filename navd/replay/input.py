@@ -35,7 +35,7 @@ from navd.capture import (
     Manifest,
     PortInfo,
     dump_yaml,
-    iter_merged_records,
+    iter_merged_chunks,
     read_manifest,
 )
 from navd.config import (
@@ -64,8 +64,7 @@ class ReplayInput:
     def chunks(self) -> Iterator[tuple[str, bytes, float]]:
         """``(port, data, t_rx)`` in arrival order (the order the daemon read them)."""
         if self.directory is not None:
-            for port, t_ns, data in iter_merged_records(self.directory, quiet=True):
-                yield port, data, t_ns / 1e9
+            yield from iter_merged_chunks(self.directory, quiet=True)
             return
         streams = [
             _keyed(i, name, log.chunks) for i, (name, log) in enumerate(self.logs.items())
