@@ -39,6 +39,9 @@ FORMAT_NAME = "navd-capture"
 FORMAT_VERSION = 1
 #: no single read from a serial port is anywhere near this; a larger length is corruption
 MAX_RECORD = 16 * 1024 * 1024
+#: bytes a reader reads at a time: a block's records are held as Python objects (about 3x
+#: their bytes) for every port of a merge at once, so a replay's memory stays small
+BLOCK = 1 << 16
 
 log = logging.getLogger("navd.capture")
 
@@ -260,13 +263,13 @@ class CaptureReader:
         for t_ns, data in self.records():
             yield Chunk(t_ns, data)
 
-    def records(self, block: int = 1 << 20) -> Iterator[tuple[int, bytes]]:
+    def records(self, block: int = BLOCK) -> Iterator[tuple[int, bytes]]:
         """``(t_rx_ns, data)`` of every record, read in blocks of ``block`` bytes (no
         per-record read call, no Chunk object)."""
         for ts, datas in self.blocks(block):
             yield from zip(ts, datas, strict=True)
 
-    def blocks(self, block: int = 1 << 20) -> Iterator[tuple[list[int], list[bytes]]]:
+    def blocks(self, block: int = BLOCK) -> Iterator[tuple[list[int], list[bytes]]]:
         """The records as they are read, ``block`` bytes at a time: per block read, the
         stamps (``t_rx_ns``) and the data of the records it completes, in file order
         (replay's fast path: one generator step per block, not per record). Every list
@@ -391,14 +394,14 @@ def iter_merged_records(directory: str | os.PathLike[str],
                         quiet: bool = False) -> Iterator[tuple[str, int, bytes]]:
     """:func:`iter_merged` as ``(port, t_rx_ns, data)`` tuples; ``quiet``: no warning
     line for a truncated last record (the caller says it)."""
-    return _merged(directory, quiet, False)  # type: ignore[return-value]
+    return _merged(directory, quiet, False)
 
 
 def iter_merged_chunks(directory: str | os.PathLike[str],
                        quiet: bool = False) -> Iterator[tuple[str, bytes, float]]:
     """:func:`iter_merged` as ``(port, data, t_rx)`` with ``t_rx = t_rx_ns / 1e9`` (UNIX
     s): what the pipeline is fed (replay's fast path)."""
-    return _merged(directory, quiet, True)  # type: ignore[return-value]
+    return _merged(directory, quiet, True)
 
 
 def _merged(directory: str | os.PathLike[str], quiet: bool,

@@ -30,13 +30,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``command``, only that command's module is imported
+    and given its arguments (the others are listed by name and help, which is all the
+    top-level help shows): a command does not pay for the imports of the others."""
     parser = argparse.ArgumentParser(prog="navd", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"navd {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module_name)
+        if command is not None and name != command:
+            continue
         try:
             module = importlib.import_module(module_name)
         except ImportError as exc:
@@ -47,7 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # the command is the first word: the top level takes no option with a value
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else "")
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()

@@ -44,6 +44,26 @@ def test_config_and_sources_load_neither_numpy_nor_the_filter() -> None:
         assert not heavy, f"importing {module} loads {sorted(heavy)[:5]}"
 
 
+def test_a_command_imports_its_own_module_only_and_mavlink_when_asked() -> None:
+    """``navd replay`` does not pay for the simulator's, the calibration's or pymavlink's
+    imports (11 MB and ~20 ms of its dialect: a formatter's module is imported when a
+    target of its format is built)."""
+    code = ("import sys; from navd import cli; cli.build_parser('replay'); "
+            "import navd.pipeline, navd.daemon; print(' '.join(sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       check=True, cwd=ROOT)
+    loaded = set(r.stdout.split())
+    assert "navd.replay.cli" in loaded
+    heavy = {m for m in loaded if m.startswith(("navd.simulate", "navd.calibrate",
+                                                "navd.report", "pymavlink"))}
+    assert not heavy, sorted(heavy)[:5]
+    code = ("import sys; from navd.outputs import MavlinkFormatter as M; "
+            "print(M.__module__, 'pymavlink' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       check=True, cwd=ROOT)
+    assert r.stdout.split() == ["navd.outputs.mavlink", "True"]
+
+
 def test_one_declaration_of_each_config_and_message_class() -> None:
     names: dict[str, list[str]] = {}
     for p in sorted([*(ROOT / "navd").rglob("*.py"), *(ROOT / "drivers").rglob("*.py")]):

@@ -18,6 +18,8 @@ from navd.capture import (
     Chunk,
     PortInfo,
     iter_merged,
+    iter_merged_chunks,
+    iter_merged_records,
     read_chunks,
     read_manifest,
     write_capture,
@@ -132,6 +134,57 @@ def test_capture_directory_and_merge(tmp_path: Path) -> None:
     assert m.ports["dvl"].serial == {"baud": 115200}
     merged = [(n, c.data) for n, c in iter_merged(tmp_path)]
     assert merged == [("dvl", b"a"), ("gps", b"c"), ("gps", b"d"), ("dvl", b"b")]
+
+
+@settings(max_examples=60, deadline=None)
+@given(chunks_st, st.integers(min_value=1, max_value=400), st.integers(min_value=0, max_value=40))
+def test_blocks_hold_every_record_whatever_the_block_size(
+    chunks: list[Chunk], block: int, cut: int
+) -> None:
+    """CaptureReader.blocks (replay's fast path) gives the records of records() in order,
+    in non-empty lists, for any read size, also with a truncated tail."""
+    buf = io.BytesIO()
+    w = CaptureWriter(buf)
+    for c in chunks:
+        w.write(c.t_rx_ns, c.data)
+    w.flush()
+    raw = buf.getvalue()
+    raw = raw[: max(len(MAGIC), len(raw) - cut)]
+    want, cut_short = [], False  # the format read record by record, as the doc says
+    pos = len(MAGIC)
+    while pos < len(raw):
+        t, n = RECORD.unpack_from(raw, pos) if len(raw) - pos >= RECORD.size else (0, -1)
+        if n < 0 or pos + RECORD.size + n > len(raw):
+            cut_short = True
+            break
+        want.append((t, raw[pos + RECORD.size : pos + RECORD.size + n]))
+        pos += RECORD.size + n
+    r = CaptureReader(io.BytesIO(raw), quiet=True)
+    blocks = list(r.blocks(block))
+    assert all(ts and len(ts) == len(ds) for ts, ds in blocks)
+    assert [(t, d) for ts, ds in blocks for t, d in zip(ts, ds, strict=True)] == want
+    assert r.truncated == cut_short
+    assert list(CaptureReader(io.BytesIO(raw), quiet=True).records(block)) == want
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.integers(min_value=0, max_value=20), st.binary(max_size=3)),
+                         max_size=40), min_size=1, max_size=5))
+def test_merge_is_heapq_merge_for_any_stamps(tmp_path_factory: pytest.TempPathFactory,
+                                             ports: list[list[tuple[int, bytes]]]) -> None:
+    """The merge of the ports' records is exactly heapq.merge's (ties in manifest order,
+    then file order), also for stamps out of order in a file (a hand-made capture)."""
+    import heapq
+    from operator import itemgetter
+
+    d = tmp_path_factory.mktemp("merge")
+    write_capture(d, {f"p{i}": (PortInfo("nmea", f"p{i}.navcap"),
+                                [Chunk(t, data) for t, data in recs])
+                      for i, recs in enumerate(ports)}, start_utc="2026-12-13T00:00:00Z")
+    tagged = [[(f"p{i}", t, data) for t, data in recs] for i, recs in enumerate(ports)]
+    want = list(heapq.merge(*tagged, key=itemgetter(1)))
+    assert list(iter_merged_records(d)) == want
+    assert list(iter_merged_chunks(d)) == [(p, data, t / 1e9) for p, t, data in want]
 
 
 def test_manifest_errors(tmp_path: Path) -> None:
