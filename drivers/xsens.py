@@ -76,6 +76,7 @@ import math
 import struct
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, ClassVar
+from zlib import adler32
 
 from drivers.base import Decoder, fast_new
 from drivers.messages import ImuSample, Message
@@ -84,6 +85,8 @@ PREAMBLE = 0xFA
 BID_MASTER = 0xFF
 MID_MTDATA2 = 0x36
 MAX_DATA_LEN = 2048  # extended-length maximum (Xsens LLCP; einride maxLengthOfExtendedData)
+#: frames up to this long (preamble included) are checksummed with Adler-32 (see _decode)
+_ADLER_MAX = 257
 MAX_FRAME_LEN = 6 + MAX_DATA_LEN + 1
 
 #: other MIDs (counted under ``reasons["xbus.mid_XX"]`` and skipped)
@@ -596,7 +599,10 @@ class XsensDecoder(Decoder):
             if end > n:
                 need = end - i
                 break
-            if sum(data[i + 1 : end]) & 0xFF:
+            body = data[i + 1 : end]
+            # the byte sum mod 256 must be 0; up to 256 bytes the sum is Adler-32's first
+            # half minus 1 exactly (it stays below 65521: RFC 1950, 8.2), in C
+            if ((adler32(body) & 0xFFFF) - 1 if end - i <= _ADLER_MAX else sum(body)) & 0xFF:
                 stats.checksum_errors += 1
                 pos = i + 1
                 skipped += 1

@@ -25,6 +25,7 @@ same bytes). USBL fixes (:class:`FixLogWriter`, :func:`write_usbl_fixes`) are CS
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import io
 import json
 import math
@@ -110,7 +111,11 @@ def iso_utc(x: float | None, decimals: int = DEC_T) -> str:
     """ISO 8601 UTC (``2024-06-01T12:00:00.123456Z``) of UNIX seconds, from the same
     rounding :func:`fmt` gives them (so it always agrees with the ``t_unix`` column to the
     last digit); '' for None/NaN/inf."""
-    s = fmt(x, decimals)
+    return _iso_of(fmt(x, decimals), decimals)
+
+
+def _iso_of(s: str, decimals: int) -> str:
+    """:func:`iso_utc` of the number ``fmt`` printed as ``s``."""
     if not s:
         return ""
     whole, _, frac = s.partition(".")
@@ -118,9 +123,32 @@ def iso_utc(x: float | None, decimals: int = DEC_T) -> str:
     if s.startswith("-") and frac.strip("0"):  # -0.5 s is 23:59:59.5 the day before
         sec -= 1
         frac = f"{10**decimals - int(frac):0{decimals}d}"
-    stamp = (dt.datetime(1970, 1, 1, tzinfo=dt.UTC) + dt.timedelta(seconds=sec)).strftime(
-        "%Y-%m-%dT%H:%M:%S")
+    day, sod = divmod(sec, 86_400)
+    ymd = _day_text(day)
+    if ymd is None:  # strftime's own %Y before year 1000, datetime's OverflowError beyond
+        stamp = (dt.datetime(1970, 1, 1, tzinfo=dt.UTC) + dt.timedelta(seconds=sec)).strftime(
+            "%Y-%m-%dT%H:%M:%S")
+    else:
+        h, rest = divmod(sod, 3600)
+        m, sc = divmod(rest, 60)
+        stamp = f"{ymd}T{h:02d}:{m:02d}:{sc:02d}"
     return f"{stamp}.{frac}Z" if frac else f"{stamp}Z"
+
+
+@functools.lru_cache(maxsize=4)
+def _day_text(day: int) -> str | None:
+    """``YYYY-MM-DD`` of day ``day`` since 1970-01-01 (a track's rows share a few days: kept),
+    None before year 1000 or beyond ``datetime``'s range."""
+    ordinal = _UNIX_EPOCH_ORDINAL + day
+    if not 0 < ordinal <= _MAX_ORDINAL:
+        return None
+    d = dt.date.fromordinal(ordinal)
+    return None if d.year < 1000 else f"{d.year:04d}-{d.month:02d}-{d.day:02d}"
+
+
+#: ``date(1970, 1, 1).toordinal()``, and the last day a ``date`` holds
+_UNIX_EPOCH_ORDINAL = 719_163
+_MAX_ORDINAL = dt.date.max.toordinal()
 
 
 @dataclass(frozen=True)
@@ -388,7 +416,7 @@ def track_row(s: Solution) -> list[str]:
         fmt(s.sigma_down_m, DEC_M),
         fmt_heading(s.heading_deg),
         s.mode,
-        iso_utc(s.t_valid),
+        _iso_of(t, DEC_T),
     ]
 
 

@@ -10,6 +10,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.messages import UsblFix
 from navd.solution import FixRecord, Solution
@@ -18,6 +20,7 @@ from navd.tracks import (
     TRACK_COLUMNS,
     UTM_COLUMNS,
     UtmGrid,
+    fmt,
     horizontal_errors,
     iso_utc,
     open_track,
@@ -145,6 +148,23 @@ def test_time_utc_agrees_with_t_unix_to_the_digit() -> None:
     assert iso_utc(1717243200.9999996) == "2024-06-01T12:00:01.000000Z"
     assert iso_utc(-0.25) == "1969-12-31T23:59:59.750000Z"
     assert iso_utc(None) == "" and iso_utc(math.nan) == ""
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(min_value=-62_135_596_800.0, max_value=253_402_300_799.0),
+       st.sampled_from([0, 3, 6]))
+def test_iso_utc_is_the_datetime_strftime_of_its_seconds(x: float, decimals: int) -> None:
+    """The dates kept per day give the string the datetime arithmetic and strftime gave
+    (years 1 to 9999, before 1970 too)."""
+    s = fmt(x, decimals)
+    whole, _, frac = s.partition(".")
+    sec = int(whole)
+    if s.startswith("-") and frac.strip("0"):
+        sec -= 1
+        frac = f"{10**decimals - int(frac):0{decimals}d}"
+    stamp = (dt.datetime(1970, 1, 1, tzinfo=dt.UTC) + dt.timedelta(seconds=sec)).strftime(
+        "%Y-%m-%dT%H:%M:%S")
+    assert iso_utc(x, decimals) == (f"{stamp}.{frac}Z" if frac else f"{stamp}Z")
 
 
 def test_geojson_points_carry_their_times(tmp_path: Path) -> None:

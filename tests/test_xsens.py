@@ -805,3 +805,16 @@ def test_sample_time_fine_clock_removes_read_jitter() -> None:
     assert times[0] == pytest.approx(t0 + 0.005 - 0.002)  # before the floor was lowered
     rx = XsensDecoder(clock="rx").feed(frame(1) + frame(2), t0)
     assert rx[0].t_valid == rx[1].t_valid  # what the rx clock does to the same read
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=600), st.integers(min_value=0, max_value=255))
+def test_checksum_verdict_at_any_length(payload: bytes, delta: int) -> None:
+    """A frame passes iff its byte sum is 0 mod 256, short (Adler-32) or long (sum)."""
+    frame = bytearray(encode_frame(0x40, payload))
+    frame[-1] = (frame[-1] + delta) & 0xFF
+    dec = XsensDecoder()
+    dec.feed(bytes(frame), 1.0)
+    assert dec.stats.frames == (1 if delta == 0 else 0)
+    if delta:
+        assert dec.stats.checksum_errors == 1

@@ -19,6 +19,7 @@ goes, and the fix decisions until they are final.
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 import time
@@ -279,19 +280,18 @@ class TruthErrors:
                 self._flush()
 
     def _read_until(self, t: float) -> None:
-        while not self._eof and (not self._rows or self._rows[-1][0] < t):
-            for _ in range(4096):
-                line = self._f.readline()
-                if not line:
-                    self._eof = True
-                    break
+        cols = [*self._cols] + ([self._depth_col] if self._depth_col is not None else [])
+        pick = operator.itemgetter(*cols)
+        rows = self._rows
+        while not self._eof and (not rows or rows[-1][0] < t):
+            lines = self._f.readlines(1 << 18)  # a few thousand rows
+            if not lines:
+                self._eof = True
+                break
+            for line in lines:
                 v = line.split(",")
-                if len(v) < 3:
-                    continue
-                row = tuple(float(v[c]) for c in self._cols)
-                if self._depth_col is not None:
-                    row += (float(v[self._depth_col]),)
-                self._rows.append(row)
+                if len(v) >= 3:
+                    rows.append(tuple(map(float, pick(v))))
 
     def _flush(self) -> None:
         import numpy as np
