@@ -228,9 +228,11 @@ class Daemon:
             line += f" overflow={total}"
         return line
 
-    def counters(self) -> dict[str, Any]:
+    def counters(self, tracker: dict[str, Any] | None = None) -> dict[str, Any]:
+        """What the status reports; ``tracker``: the tracker's counters when the caller has
+        them already (one status pass asks once)."""
         return {
-            **self.pipeline.counters(),
+            **self.pipeline.counters(tracker),
             # leak checks (docs/faults.md): asyncio tasks alive, OS threads of the process
             "tasks": _task_count(),
             "threads": threading.active_count(),
@@ -260,10 +262,11 @@ class Daemon:
             status["disk_free_bytes"] = None
         return status
 
-    def _diagnose(self, now: float) -> None:
+    def _diagnose(self, now: float, tracker: dict[str, Any] | None = None) -> None:
         """The reasons of :mod:`navd.diagnosis` for the status; logged when solutions stop
-        or never start (within 10 s, then at most once a minute unless they change)."""
-        snap = snapshot(self.pipeline, now)
+        or never start (within 10 s, then at most once a minute unless they change).
+        ``tracker``: the tracker's counters of this status pass."""
+        snap = snapshot(self.pipeline, now, tracker_counters=tracker)
         self._reasons = diagnose(snap)
         event = self._reason_log.update(now, snap.navigating, self._reasons)
         if event is not None and event[0] == "no_solution":
@@ -319,10 +322,11 @@ class Daemon:
             now = self.clock.now()
             self._log_changes(now)
             self._check_wall_clock(now)
+            tracker = self.pipeline.tracker.counters()  # once a pass (they build dicts)
             if self.ready:
-                self._diagnose(now)
+                self._diagnose(now, tracker)
                 self.notifier.status(self.status_line(now))
-            for target, data in self.pipeline.status_outputs(now, self.counters()):
+            for target, data in self.pipeline.status_outputs(now, self.counters(tracker)):
                 self.outputs[target].send(data)
 
     async def _tick_loop(self, name: str, rate_hz: float) -> None:
@@ -413,6 +417,7 @@ class Daemon:
             ports=list(self.pipeline.ports),
             outputs=list(self.pipeline.targets),
             clock_offset_ns=self.clock.offset_ns,
+            event_loop=type(loop).__module__.split(".")[0],
         )
         try:
             await self._start_outputs()
@@ -542,4 +547,19 @@ def main(args: argparse.Namespace) -> int:
     async def _run() -> int:
         return await Daemon(config, clock=clock).run()
 
-    return asyncio.run(_run())
+    with asyncio.Runner(loop_factory=loop_factory()) as runner:
+        return runner.run(_run())
+
+
+def loop_factory() -> Any:
+    """uvloop's event loop when it is installed (the ``fast`` extra: libuv in C, the
+    loop's own cost per wake-up about halved; docs/performance.md), else None (asyncio's
+    own). ``NAVD_EVENT_LOOP=asyncio`` in the environment keeps asyncio's (a side-by-side
+    measurement, or a platform where uvloop misbehaves)."""
+    if os.environ.get("NAVD_EVENT_LOOP", "").strip().lower() == "asyncio":
+        return None
+    try:
+        import uvloop
+    except ImportError:
+        return None
+    return uvloop.new_event_loop

@@ -85,10 +85,11 @@ class Snapshot:
         return self.has_position and age is not None and age <= self.solution_timeout_s
 
 
-def snapshot(pipeline: Any, now: float, live: bool = True) -> Snapshot:
+def snapshot(pipeline: Any, now: float, live: bool = True,
+             tracker_counters: dict[str, Any] | None = None) -> Snapshot:
     """The :class:`Snapshot` of a running (or, ``live`` False, finished)
     :class:`~navd.pipeline.Pipeline` at ``now`` (its health, decoder stats and tracker
-    counters)."""
+    counters: ``tracker_counters`` when the caller has them already)."""
     views = []
     for name, port in pipeline.ports.items():
         h = pipeline.health[name]
@@ -114,7 +115,8 @@ def snapshot(pipeline: Any, now: float, live: bool = True) -> Snapshot:
         last_solution_age_s=None if last is None else now - last.t_valid,
         has_position=last is not None and last.lat_deg is not None,
         solution_timeout_s=pipeline.solution_timeout_s,
-        tracker=pipeline.tracker.counters(),
+        tracker=(pipeline.tracker.counters() if tracker_counters is None
+                 else tracker_counters),
         max_time_skew_s=f.max_time_skew_s,
         max_fix_lead_s=f.max_fix_lead_s,
         beacon_id=pipeline.config.vehicle.usbl_beacon_id,

@@ -360,7 +360,9 @@ class Pipeline:
         and ``last_fix`` (the newest decision on an absolute fix of this vehicle, USBL or
         its own GNSS: ``source``; or None)."""
         counters = counters if counters is not None else self.counters()
-        tracker_counters = self.tracker.counters()
+        tracker_counters = counters.get("tracker")
+        if not isinstance(tracker_counters, dict):
+            tracker_counters = self.tracker.counters()
         sensors = self.health.summary(now)
         for name, summary in sensors.items():
             port = self.ports[name]
@@ -392,11 +394,13 @@ class Pipeline:
             return "no_fix"
         return last.mode
 
-    def counters(self) -> dict[str, Any]:
+    def counters(self, tracker: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The loop's counts and the tracker's counters (``tracker``: those, when the
+        caller has them already)."""
         out: dict[str, Any] = {
             "messages_tracked": self.messages_tracked,
             "solutions": self.solutions,
-            "tracker": self.tracker.counters(),
+            "tracker": self.tracker.counters() if tracker is None else tracker,
         }
         withheld = {n: dict(w) for n, f in self.formatters.items()
                     if (w := getattr(f, "withheld", None))}

@@ -8,6 +8,7 @@ import dataclasses
 import itertools
 import json
 import random
+import sys
 from pathlib import Path
 
 import pytest
@@ -253,6 +254,59 @@ def test_queue_overflow_is_counted_and_never_blocks(config: Config) -> None:
     assert d.overflow["imu"] == len(imu) - 16
     assert d.pipeline.health["imu"].queue_overflow == len(imu) - 16
     assert "overflow=84" in d.status_line(T0 + 2.0)
+
+
+def test_event_loop_is_uvloop_when_installed_unless_told(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """navd run's loop: uvloop's when importable (the ``fast`` extra), asyncio's with
+    NAVD_EVENT_LOOP=asyncio or without uvloop."""
+    import importlib.util
+
+    from navd.daemon import loop_factory
+
+    monkeypatch.delenv("NAVD_EVENT_LOOP", raising=False)
+    if importlib.util.find_spec("uvloop") is not None:
+        import uvloop
+
+        assert loop_factory() is uvloop.new_event_loop
+    else:
+        assert loop_factory() is None
+    monkeypatch.setenv("NAVD_EVENT_LOOP", "asyncio")
+    assert loop_factory() is None
+    monkeypatch.delenv("NAVD_EVENT_LOOP")
+    monkeypatch.setitem(sys.modules, "uvloop", None)  # not installed: import fails
+    assert loop_factory() is None
+
+
+def test_status_pass_asks_the_tracker_once(config: Config) -> None:
+    """One status pass: the tracker's counters asked once, the same report as before."""
+    from navd.daemon import Daemon
+    from navd.sdnotify import Notifier
+
+    cfg = dataclasses.replace(config, capture=dataclasses.replace(config.capture,
+                                                                 enabled=False))
+    d = Daemon(cfg, notifier=Notifier(None))
+    for listener in list(d.pipeline.listeners):  # no transports started: keep the bytes
+        d.pipeline.remove_listener(listener)
+    for port, data, t in frames(3.0):
+        d.on_chunk(port, data, round(t * 1e9))
+    while not d.queue.empty():
+        d.pipeline.track(*d.queue.get_nowait())
+    now = T0 + 3.0
+    want = d.pipeline.status_outputs(now, d.counters())
+    calls = []
+    real = d.pipeline.tracker.counters
+
+    def counting() -> dict[str, object]:
+        calls.append(1)
+        return real()
+
+    d.pipeline.tracker.counters = counting  # type: ignore[method-assign]
+    tracker = d.pipeline.tracker.counters()
+    d._diagnose(now, tracker)
+    assert d.pipeline.status_outputs(now, d.counters(tracker)) == want
+    assert len(calls) == 1
 
 
 def test_clock_is_monotonic_utc() -> None:
