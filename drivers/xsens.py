@@ -562,6 +562,13 @@ class XsensDecoder(Decoder):
         buf = self.buf
         data = buf.data
         n = len(data)
+        # the usual pass that completes nothing: a frame's first bytes at the buffer's
+        # start (a read ends mid-frame): what the scan below concludes, without it
+        if n >= 4 and data[0] == PREAMBLE and data[1] == BID_MASTER and data[3] != 0xFF:
+            end = data[3] + 5
+            if end > n:
+                buf.need = end
+                return []
         stats = self.stats
         out: list[Message] = []
         pos = 0

@@ -23,6 +23,7 @@ import argparse
 import asyncio
 import contextlib
 import errno
+import gc
 import os
 import signal
 import sys
@@ -433,6 +434,9 @@ class Daemon:
                 loop.remove_signal_handler(sig)
             return 2
         self._start_recorder()
+        # what the start loaded (modules, config, tables) lives as long as the daemon: out
+        # of the garbage collector's full passes (shorter pauses on the data path)
+        gc.freeze()
         try:
             self.sources = [
                 SerialSource(p, self.clock, self.on_chunk, self.on_state, poller=self.poller)

@@ -15,6 +15,7 @@ there, and it says so (:mod:`navd.replay.stopping`).
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import sys
 from collections.abc import Callable, Mapping
@@ -297,6 +298,9 @@ def _in_process(args: argparse.Namespace, inp: ReplayInput, rc: ReplayConfig,
     prog = Progress(duration_s if args.progress is not False else None, enabled=args.progress)
     stop.deferring = True  # from here a signal is noted, and acted on where it can be
     written: list[str] = []
+    # what is loaded now (modules, the config) lives as long as the process: out of the
+    # garbage collector's full passes, which the loop's millions of objects trigger
+    gc.freeze()
     res: ReplayResult | None = None
     try:
         res = replay_in_process(rc.config, inp.chunks(), progress=prog, smooth=smooth,

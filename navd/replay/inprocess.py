@@ -142,7 +142,12 @@ class PortTimeline:
         self._n_iv = 0
 
     def on_messages(self, t: float, n: int) -> None:
-        self.messages.add(t, n)
+        b = self.messages  # Bins.add's usual case (a bin that exists) inline: per chunk
+        i = int((t - b.t0) / b.width) if t > b.t0 else 0
+        if i < len(b.counts):
+            b.counts[i] += n
+        else:
+            b.add(t, n)
         self.n_messages += n
         iv = self.intervals
         zero = n - 1  # the messages of one chunk: no time between them
@@ -282,6 +287,7 @@ class TruthErrors:
     def _read_until(self, t: float) -> None:
         cols = [*self._cols] + ([self._depth_col] if self._depth_col is not None else [])
         pick = operator.itemgetter(*cols)
+        upto = max(max(cols), 2) + 1  # the columns after the last one read stay unsplit
         rows = self._rows
         while not self._eof and (not rows or rows[-1][0] < t):
             lines = self._f.readlines(1 << 18)  # a few thousand rows
@@ -289,7 +295,7 @@ class TruthErrors:
                 self._eof = True
                 break
             for line in lines:
-                v = line.split(",")
+                v = line.split(",", upto)
                 if len(v) >= 3:
                     rows.append(tuple(map(float, pick(v))))
 
@@ -471,6 +477,7 @@ class ReplayCollector(Listener):
         kind = {n: drivers.sensor_kind(p.driver, p.options) for n, p in pipeline.ports.items()}
         self._usbl_ports = {n for n, k in kind.items() if k == "usbl"}
         self._dvl_ports = {n for n, k in kind.items() if k == "dvl"}
+        self._watched = self._usbl_ports | self._dvl_ports  # whose messages it looks into
         self.dr = dead_reckoning
         self.dvl_frames: dict[str, set[str]] = {}
         self.modes: dict[str, int] = {}
@@ -500,14 +507,15 @@ class ReplayCollector(Listener):
         self.counts[port] += n
         tl = self.timeline[port] if self.t0 is not None else self._port_timeline(port, t_rx)
         tl.on_messages(t_rx, n)
-        if port in self._usbl_ports:
-            for m in msgs:
-                if type(m) is UsblFix:
-                    self._on_raw_fix(m)
-        if port in self._dvl_ports:
-            for m in msgs:
-                if type(m) is DvlVelocity:
-                    self.dvl_frames.setdefault(port, set()).add(m.vel_frame)
+        if port in self._watched:
+            if port in self._usbl_ports:
+                for m in msgs:
+                    if type(m) is UsblFix:
+                        self._on_raw_fix(m)
+            if port in self._dvl_ports:
+                for m in msgs:
+                    if type(m) is DvlVelocity:
+                        self.dvl_frames.setdefault(port, set()).add(m.vel_frame)
         if self.dr is not None:
             on_message, keep = self.dr.on_message, self.products.dr_solution
             sample = self.plot.dr if self.sampling else None
