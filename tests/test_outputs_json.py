@@ -351,3 +351,18 @@ def test_solution_bytes_are_dumps_of_the_dict(
     assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))
     fmt.source = "other"  # the kept head follows the source
     assert fmt.solution(sol, sensors) == dumps(fmt.solution_dict(sol, sensors))
+
+
+_sensor_value = (st.none() | st.floats() | st.text(max_size=3) | st.integers()
+                 | st.booleans())
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(st.text(max_size=4) | st.integers(), st.dictionaries(
+    st.sampled_from(["state", "age_s", "x"]), _sensor_value) | _sensor_value, max_size=6))
+def test_sensors_text_is_the_encoder_of_sanitize(sensors: dict[Any, Any]) -> None:
+    """The solution's sensors, written directly for the pipeline's usual summary, are
+    the encoder's bytes of sanitize() for any mapping (other shapes go through it)."""
+    from navd.outputs.json import _ENCODE, _sensors_text
+
+    assert _sensors_text(sensors) == _ENCODE(sanitize(sensors))

@@ -137,6 +137,40 @@ def _num_text(x: Any, decimals: int) -> str:
     return "null" if v is None else repr(v)
 
 
+def _sensors_text(sensors: Mapping[str, Any]) -> str:
+    """``_ENCODE(sanitize(sensors))``; the pipeline's summary (``{name: {"state": text,
+    "age_s": number or None}}``, :meth:`navd.pipeline.Pipeline.sensor_brief`) written
+    directly, any other shape through :func:`sanitize`."""
+    if type(sensors) is dict and all(type(k) is str for k in sensors):
+        parts = []
+        for name in sorted(sensors):
+            v = sensors[name]
+            if type(name) is not str or type(v) is not dict or len(v) != 2:
+                break
+            age, state = v.get("age_s", _NO), v.get("state", _NO)
+            if age is None:
+                age_t = "null"
+            elif type(age) is float:
+                age_t = repr(age + 0.0) if age - age == 0.0 else "null"
+            else:
+                break
+            if type(state) is not str and state is not None:
+                break
+            parts.append(f'{_text(name)}:{{"age_s":{age_t},"state":{_text(state)}}}')
+        else:
+            return "{" + ",".join(parts) + "}"
+    return _ENCODE(sanitize(sensors))
+
+
+_NO = object()
+
+
+@functools.lru_cache(maxsize=64)
+def _text(s: str | None) -> str:
+    """``s`` as JSON (a sensor's name and state: a handful of strings, kept)."""
+    return _ENCODE(s)
+
+
 def dumps(obj: Mapping[str, Any]) -> bytes:
     """Compact, strict JSON (no NaN) + ``\\n``, as UTF-8 bytes."""
     return _ENCODE(obj).encode("utf-8") + b"\n"
@@ -232,7 +266,7 @@ class JsonFormatter:
             ',"heading_deg":', num(sol.heading_deg, DEC_DEG),
             ',"vel_north_mps":', num(vel[0], DEC_MPS), ',"vel_east_mps":', num(vel[1], DEC_MPS),
             ',"vel_down_mps":', num(vel[2], DEC_MPS),
-            ',"sensors":', _ENCODE(sanitize(sensors or {})), "}\n",
+            ',"sensors":', _sensors_text(sensors or {}), "}\n",
         ))  # fmt: skip
         return text.encode("utf-8")
 
