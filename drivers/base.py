@@ -23,7 +23,7 @@ import math
 import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from drivers.messages import Message
@@ -49,7 +49,17 @@ class DecoderStats:
         self.reasons[reason] = self.reasons.get(reason, 0) + n
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """``dataclasses.asdict`` of it (the counters, and ``reasons`` copied), without its
+        recursion and deep copy (every sensor, every status report)."""
+        out = {name: getattr(self, name) for name in _STATS_FIELDS}
+        out["reasons"] = dict(self.reasons)
+        return out
+
+
+#: DecoderStats's fields but ``reasons``, in order (its as_dict; ``reasons`` is the last)
+_STATS_FIELDS = tuple(f.name for f in dataclasses.fields(DecoderStats))[:-1]
+if dataclasses.fields(DecoderStats)[-1].name != "reasons":
+    raise TypeError("DecoderStats.reasons must stay its last field (as_dict)")
 
 
 class StreamBuffer:

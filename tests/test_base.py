@@ -333,3 +333,21 @@ def test_parse_fields_matches_the_reference(
             return ("ValueError", str(exc))
 
     assert outcome(parse_fields) == outcome(_reference_parse_fields)
+
+
+def test_stats_as_dict_is_asdict() -> None:
+    """DecoderStats / OutputStats.as_dict: dataclasses.asdict's dict, reasons a copy."""
+    import dataclasses
+
+    from drivers.base import DecoderStats
+    from navd.outputs.transports import OutputStats
+
+    s = DecoderStats(bytes_in=7, frames=2, parse_errors=1)
+    s.count("x.y", 3)
+    d = s.as_dict()
+    assert d == dataclasses.asdict(s) and list(d) == list(dataclasses.asdict(s))
+    d["reasons"]["x.y"] = 0
+    assert s.reasons == {"x.y": 3}
+    o = OutputStats(sent=4, last_error="OSError: x")
+    assert o.as_dict() == dataclasses.asdict(o) and list(o.as_dict()) == list(
+        dataclasses.asdict(o))

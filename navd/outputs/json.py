@@ -327,8 +327,7 @@ def _nest(path: tuple[str, ...], value: Any) -> Any:
 
 def _enc(obj: Any) -> bytes:
     """``obj`` as compact JSON bytes, exactly as :func:`dumps` writes it (no newline)."""
-    text = json.dumps(obj, allow_nan=False, ensure_ascii=False, separators=(",", ":"))
-    return text.encode("utf-8")
+    return _ENCODE(obj).encode("utf-8")  # json.dumps's options, its encoder made once
 
 
 @functools.lru_cache(maxsize=4096)

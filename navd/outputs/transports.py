@@ -27,7 +27,7 @@ import math
 import os
 import socket
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import serial
@@ -67,11 +67,17 @@ class OutputStats:
     reopens: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """``dataclasses.asdict`` of it (every field a number, a string or None: no copy
+        to make), without its recursion (once per status report and output)."""
+        return {name: getattr(self, name) for name in _OUTPUT_STATS_FIELDS}
 
     def error(self, exc: BaseException | str) -> None:
         self.errors += 1
         self.last_error = exc if isinstance(exc, str) else f"{type(exc).__name__}: {exc}"
+
+
+#: OutputStats's fields, in order (its as_dict)
+_OUTPUT_STATS_FIELDS = tuple(f.name for f in fields(OutputStats))
 
 
 class Output(ABC):
