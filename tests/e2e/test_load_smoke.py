@@ -27,6 +27,7 @@ sys.path.insert(0, str(BENCH))
 import _rig  # noqa: E402
 import latency  # noqa: E402
 import load  # noqa: E402
+import loop_floor  # noqa: E402
 import memory  # noqa: E402
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
@@ -118,3 +119,10 @@ def test_memory_core_path() -> None:
     assert 1 < b["history steps"] <= 30 * 5 + 2  # history_s 30 s of 5 Hz steps
     assert b["fix_log"] == 30  # 0.25 Hz over 120 s, all logged
     assert r["messages"] == 120 * (100 + 5 * 2 + 10 + 1) + 30  # a PD0 ensemble: 2 messages
+
+
+def test_loop_floor_core_path() -> None:
+    """bench/loop_floor.py's control: a bare reader of the rig's ptys for a few seconds
+    costs some CPU, far from a whole core."""
+    pct = loop_floor.one("asyncio", 2.0, warmup_s=0.5)
+    assert 0.0 <= pct < 50.0
