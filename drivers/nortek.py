@@ -83,6 +83,7 @@ import struct
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import ClassVar
+from zlib import adler32
 
 from drivers.base import Decoder, fast_new
 from drivers.messages import DvlEnsemble, DvlVelocity, Message
@@ -187,12 +188,22 @@ _new_ensemble = fast_new(DvlEnsemble)
 def checksum(data: bytes | bytearray | memoryview) -> int:
     """Nortek checksum of ``data``: 0xB58C + the sum of its little-endian u16 words (an
     odd last byte counts as ``byte << 8``), mod 65536 [Signature Integrator's Guide 6.1.1]."""
-    n = len(data) // 2
-    st = _U16_STRUCTS.get(n)
-    if st is None:
-        st = _U16_STRUCTS.setdefault(n, struct.Struct(f"<{n}H"))
-    s = CHECKSUM_SEED + sum(st.unpack_from(data))
-    if len(data) & 1:
+    size = len(data)
+    m = size - (size & 1)  # the bytes that make whole words
+    if m <= 512:
+        # the words' sum is their low bytes' sum + 256 x their high bytes' sum; each of
+        # at most 256 bytes is Adler-32's first half minus 1 exactly (below 65521: RFC
+        # 1950, 8.2), in C: no tuple of words
+        b = data if type(data) is bytes else bytes(data)
+        s = (CHECKSUM_SEED + (adler32(b[0:m:2]) & 0xFFFF) - 1
+             + (((adler32(b[1:m:2]) & 0xFFFF) - 1) << 8))
+    else:
+        n = m // 2
+        st = _U16_STRUCTS.get(n)
+        if st is None:
+            st = _U16_STRUCTS.setdefault(n, struct.Struct(f"<{n}H"))
+        s = CHECKSUM_SEED + sum(st.unpack_from(data))
+    if size & 1:
         s += data[-1] << 8
     return s & 0xFFFF
 

@@ -87,6 +87,9 @@ MID_MTDATA2 = 0x36
 MAX_DATA_LEN = 2048  # extended-length maximum (Xsens LLCP; einride maxLengthOfExtendedData)
 #: frames up to this long (preamble included) are checksummed with Adler-32 (see _decode)
 _ADLER_MAX = 257
+#: frame layouts kept as plans (by length; a device sends one or a few, a log of several
+#: configurations more: the two MTi-G-710 captures of the tests hold 12)
+_MAX_PLANS = 32
 MAX_FRAME_LEN = 6 + MAX_DATA_LEN + 1
 
 #: other MIDs (counted under ``reasons["xbus.mid_XX"]`` and skipped)
@@ -724,7 +727,7 @@ class XsensDecoder(Decoder):
                 unpackers.append((unpack, off))  # type: ignore[arg-type]
         names = tuple(ent[0] for *_, ent in layout)
         slot_of = tuple((k, ent[3]) for k, (*_, ent) in enumerate(layout) if ent[3] >= 0)
-        if len(self._plans) >= 8:
+        if len(self._plans) >= _MAX_PLANS:
             self._plans.clear()
         self._plans[length] = (
             struct.Struct(fmt).unpack_from, want, unpackers, names, slot_of, frames, rframe

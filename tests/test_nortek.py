@@ -547,3 +547,20 @@ def test_reference_distance_and_fom_bits() -> None:
     assert _decode_reference(ALL_VALID & ~_bits("x_fom")).sigma_mps is None
     assert _decode_reference(ALL_VALID & ~_bits("z1_vel", "z1_fom")).sigma_mps == (
         pytest.approx(0.006, abs=1e-7))  # Z2's FOM, Z1 unused
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=1200) | st.integers(min_value=0, max_value=600).map(
+    lambda n: b"\xff" * n))
+def test_checksum_is_the_word_sum_at_any_length(data: bytes) -> None:
+    """0xB58C + the little-endian u16 words (an odd last byte as its high byte), mod
+    65536, whatever the length (the Adler-32 path up to 512 bytes, words beyond), for
+    bytes, bytearray and memoryview alike."""
+    import struct
+
+    n = len(data) // 2
+    want = 0xB58C + sum(struct.unpack_from(f"<{n}H", data))
+    if len(data) & 1:
+        want += data[-1] << 8
+    for form in (data, bytearray(data), memoryview(data)):
+        assert checksum(form) == want & 0xFFFF
