@@ -808,9 +808,11 @@ def test_sample_time_fine_clock_removes_read_jitter() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.binary(max_size=600), st.integers(min_value=0, max_value=255))
+@given(st.binary(max_size=600).map(lambda b: b.replace(b"\xfa", b"\x00")),
+       st.integers(min_value=0, max_value=255))
 def test_checksum_verdict_at_any_length(payload: bytes, delta: int) -> None:
-    """A frame passes iff its byte sum is 0 mod 256, short (Adler-32) or long (sum)."""
+    """A frame passes iff its byte sum is 0 mod 256, short (Adler-32) or long (sum). (No
+    preamble byte inside, so that no false frame starts in the payload after a resync.)"""
     frame = bytearray(encode_frame(0x40, payload))
     frame[-1] = (frame[-1] + delta) & 0xFF
     dec = XsensDecoder()
