@@ -76,6 +76,7 @@ import math
 import struct
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, ClassVar
+from zlib import adler32
 
 from drivers.base import Decoder, fast_new
 from drivers.messages import ImuSample, Message
@@ -84,6 +85,11 @@ PREAMBLE = 0xFA
 BID_MASTER = 0xFF
 MID_MTDATA2 = 0x36
 MAX_DATA_LEN = 2048  # extended-length maximum (Xsens LLCP; einride maxLengthOfExtendedData)
+#: frames up to this long (preamble included) are checksummed with Adler-32 (see _decode)
+_ADLER_MAX = 257
+#: frame layouts kept as plans (by length; a device sends one or a few, a log of several
+#: configurations more: the two MTi-G-710 captures of the tests hold 12)
+_MAX_PLANS = 32
 MAX_FRAME_LEN = 6 + MAX_DATA_LEN + 1
 
 #: other MIDs (counted under ``reasons["xbus.mid_XX"]`` and skipped)
@@ -559,6 +565,13 @@ class XsensDecoder(Decoder):
         buf = self.buf
         data = buf.data
         n = len(data)
+        # the usual pass that completes nothing: a frame's first bytes at the buffer's
+        # start (a read ends mid-frame): what the scan below concludes, without it
+        if n >= 4 and data[0] == PREAMBLE and data[1] == BID_MASTER and data[3] != 0xFF:
+            end = data[3] + 5
+            if end > n:
+                buf.need = end
+                return []
         stats = self.stats
         out: list[Message] = []
         pos = 0
@@ -596,7 +609,10 @@ class XsensDecoder(Decoder):
             if end > n:
                 need = end - i
                 break
-            if sum(data[i + 1 : end]) & 0xFF:
+            body = data[i + 1 : end]
+            # the byte sum mod 256 must be 0; up to 256 bytes the sum is Adler-32's first
+            # half minus 1 exactly (it stays below 65521: RFC 1950, 8.2), in C
+            if ((adler32(body) & 0xFFFF) - 1 if end - i <= _ADLER_MAX else sum(body)) & 0xFF:
                 stats.checksum_errors += 1
                 pos = i + 1
                 skipped += 1
@@ -711,7 +727,7 @@ class XsensDecoder(Decoder):
                 unpackers.append((unpack, off))  # type: ignore[arg-type]
         names = tuple(ent[0] for *_, ent in layout)
         slot_of = tuple((k, ent[3]) for k, (*_, ent) in enumerate(layout) if ent[3] >= 0)
-        if len(self._plans) >= 8:
+        if len(self._plans) >= _MAX_PLANS:
             self._plans.clear()
         self._plans[length] = (
             struct.Struct(fmt).unpack_from, want, unpackers, names, slot_of, frames, rframe
