@@ -24,15 +24,28 @@ lint: $(STAMP)
 	$(BIN)/ruff check navd drivers tests bench
 	$(BIN)/mypy
 
+# every test, in two runs, each on both cores (pytest-xdist): first the unit and property
+# tests and the untimed e2e tests (the CLI on files, a build, a browser on a page), then
+# the timed e2e tests (a daemon fed live, asserts on time against a control taken beside
+# them) two at a time, nothing CPU-bound beside them: they mostly wait on real time (a 5 ms
+# sleep loop's p99 lateness measured beside them: 0.3-1.6 ms, 1.1 ms with them run one at
+# a time; 8.4 ms with the unit tests beside them, so those never share a run). Both runs
+# always run; either failing fails the target. Bytecode is written even where the
+# environment says not to (PYTHONDONTWRITEBYTECODE, set on the CI machine): pytest's
+# rewritten test modules are then compiled once, not in each worker and run (~6 s a
+# collection), and the e2e tests' navd subprocesses import navd compiled
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q
+	s=0; PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "not e2e or untimed" -n 2 \
+	  --dist loadscope || s=1; \
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -m "e2e and not untimed" -n 2 || s=1; \
+	exit $$s
 
 test: lint unit
 
 # the edit-test loop: the unit and property tests (no e2e subprocesses, ptys, sockets), on
 # every core (pytest-xdist); CI runs `make test`, the whole suite
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not e2e" -n auto
+	$(BIN)/python -m pytest -q -m "not e2e" -n auto --dist loadscope
 
 # every script that prints a figure the README quotes (bench/dolfyn_golden.py makes test
 # oracles in its own venv; bench/_rig.py is a helper)
