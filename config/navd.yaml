@@ -304,6 +304,7 @@ filter:
   depth_gate_chi2: 25.0
   dvl_sigma_mps: 0.01            # DVL velocity white noise per axis
   dvl_vertical_sigma_mps: 0.02   # the DVL's vertical velocity's further noise (misalignment, heave)
+  dvl_vertical_scale: false      # the depth teaches the DVL scale via the vertical (an aligned DVL only)
   heading_sigma_deg: 0.2         # AHRS heading white noise (an INS's own sigma replaces it)
   dvl_scale0: 1.0                # initial DVL scale factor (true/measured), from a calibration
   scale_sigma0: 0.01             # initial DVL scale-factor uncertainty (1 %; 0 = not estimated)
@@ -321,7 +322,9 @@ filter:
   water_sigma_mps: 0.01          # water-track white noise per axis
   current_sigma0_mps: 0.15       # the current (a state): its prior, per axis
   current_rw_mps_per_sqrt_s: 0.002  # the current's random walk
+  current_bleed_s: 60.0          # the position a current measured at the bottom corrects: shown bled in, not as a step
   current_gate_chi2: 13.82       # gate on each ping's bottom minus water track
+  dvl_start_gap_s: 5.0           # the first DVL sample up to this long after the start fix is dead-reckoned back to it
   dvl_absent_s: 1.0              # no DVL sample for this long: coast on the IMU's clock
   depth_rate_window_s: 2.0
   depth_reacquire_after: 20      # consecutive rejected depth samples -> reset on the gauge
@@ -338,6 +341,8 @@ filter:
   # the vehicle's own GNSS (an nmea port with options: {antenna: vehicle}) as fixes
   vehicle_gnss: true
   gnss_uere_m: 1.5               # without a GST: sigma per axis = HDOP x this
+  gnss_uere_rtk_fixed_m: 0.02    # the same for RTK fixed (GGA quality 4)
+  gnss_uere_rtk_float_m: 0.5     # the same for RTK float (GGA quality 5)
   gnss_max_depth_m: 0.5          # refused while a depth GAUGE says deeper (never an integrated depth)
   wave_sigma_m: 0.3              # the surface a GNSS fix (no gauge) or a surface vehicle observes
   gnss_gate_chi2: 13.82

@@ -420,7 +420,8 @@ class MavlinkOutputConfig:
     component_id: int = _check(_between(1, 255), 194)
     #: GPS_INPUT satellites_visible while there is a fix (ArduSub takes a fix with > 6)
     satellites: int = _check(_between(0, 255), 10)
-    #: GPS_INPUT speed_accuracy (m/s): navd's solution carries no velocity sigma yet
+    #: GPS_INPUT speed_accuracy (m/s) where the solution carries no velocity sigma (the
+    #: dead-reckoning tracker; the fusion filter gives its own)
     speed_accuracy_mps: float = _check(_positive, 0.05)
     #: GPS_INPUT hdop / vdop = the horizontal DRMS / the vertical sigma (m) over this
     hdop_scale_m: float = _check(_positive, 1.0)
@@ -510,6 +511,13 @@ class FusionConfig:
     """The DVL's vertical velocity's further white noise (m/s): its misalignment times the
     speed, heave. What lets a vehicle with no depth gauge follow the surface its GNSS
     fixes prove."""
+    dvl_vertical_scale: bool = False
+    """Let the depth gauge teach the DVL scale through the vertical velocity (the scale of
+    a sound speed error is the same on every axis). Only for a DVL aligned to better than
+    ~0.1 deg: a residual misalignment of 0.5 deg pitch puts 0.9 % of the forward speed into
+    the vertical, which the scale then absorbs (survey-1000m with that misalignment: filter
+    0.52 m RMS off, 0.75 m on; aligned 0.52 / 0.49: ``bench/vertical_scale.py``); set
+    ``dvl_vertical_sigma_mps: 0`` with it for a perfectly aligned (simulated) DVL."""
     heading_sigma_deg: float = 0.2
     """AHRS heading white noise (deg); an INS's own heading sigma replaces it."""
     dvl_scale0: float = 1.0
@@ -549,12 +557,23 @@ class FusionConfig:
     minus water track on every ping with both, corrected by the fixes while coasting."""
     current_rw_mps_per_sqrt_s: float = 0.002
     """Random walk of the current (m/s/sqrt(s))."""
+    current_bleed_s: float = 60.0
+    """A current measured at the bottom corrects the position integrated on the water track
+    before it (the state moves at once: the gates, the smoother and every later step use
+    it), but the solutions show that correction bled in with this time constant (s): no
+    step at the first bottom-track ping (0: shown at once)."""
     current_gate_chi2: float = 13.82
     """Gate on a ping's bottom-minus-water-track NIS (2 dof)."""
     depth_rate_window_s: float = 2.0
     """Depth samples used for the depth rate that drives the vertical while coasting."""
     depth_reacquire_after: int = 20
     """Consecutive rejected depth samples after which the height is reset on the gauge."""
+    dvl_start_gap_s: float = 5.0
+    """The DVL's first sample after the fix the filter started on, up to this long after
+    it, is dead-reckoned back to that fix on its own velocity (the paper's start; an ADCP
+    pinging every 1.3 s: winriver02's first ensemble 2.6 s after its first GGA, 6.9 m at
+    2.7 m/s); later than this the wait is coasted instead, the velocity unknown (a DVL
+    that starts recording a minute into a glider's dive)."""
     dvl_absent_s: float = 1.0
     """With no DVL sample for this long, the filter coasts on the IMU's time (5 Hz)."""
     dvl_attitude: bool = True
@@ -598,7 +617,15 @@ class FusionConfig:
     vehicle_gnss: bool = True
     """Fuse the vehicle's own GNSS (an ``antenna: vehicle`` NMEA port) as absolute fixes."""
     gnss_uere_m: float = 1.5
-    """Without a GST: a vehicle GNSS fix's sigma per axis = HDOP x this (m)."""
+    """Without a GST: a vehicle GNSS fix's sigma per axis = HDOP x this (m). 1.5: gpsd's
+    differential figure (``H_UERE_WITH_DGPS``: 3.75 m at 95 % horizontally, the radius
+    of 2.45 sigma per axis)."""
+    gnss_uere_rtk_fixed_m: float = 0.02
+    """The same for an RTK fixed solution (GGA quality 4): centimetres (a u-blox F9P's
+    datasheet: 0.01 m + 1 ppm CEP), not the differential metre and a half."""
+    gnss_uere_rtk_float_m: float = 0.5
+    """The same for an RTK float solution (GGA quality 5): decimetres while the ambiguities
+    are unresolved."""
     gnss_max_depth_m: float = 0.5
     """A vehicle GNSS fix is ignored while a depth gauge says the vehicle is deeper than
     this (m). Never gated on a depth no gauge measured: a valid fix is itself evidence that
@@ -680,6 +707,7 @@ _MAY_BE_ZERO = frozenset(
         "coast_accel_mps2",
         "heading_sigma_deg",
         "current_rw_mps_per_sqrt_s",
+        "current_bleed_s",
         "wave_sigma_m",
         "dvl_attitude_heading_bias_sigma0_deg",
         "dvl_vertical_sigma_mps",

@@ -178,6 +178,8 @@ class Pipeline:
         self.last_solution: Solution | None = None
         self.listeners: list[Listener] = list(listeners)
         self._errors = dict.fromkeys(self.decoders, 0)
+        #: per port, what a chunk touches: its health and its decoder (one lookup a chunk)
+        self._parts = {n: (self.health.sensors[n], d) for n, d in self.decoders.items()}
         self._rehook()
 
     def add_listener(self, listener: Listener) -> None:
@@ -199,16 +201,20 @@ class Pipeline:
 
     def decode(self, port: str, data: bytes, t_rx: float) -> list[Message]:
         """Bytes read from ``port`` at ``t_rx`` -> the messages they complete."""
-        if self.now is None or t_rx > self.now:
+        now = self.now
+        if now is None or t_rx > now:
             self.now = t_rx
-        s = self.health.sensors[port]
+        s, dec = self._parts[port]
         if self.assume_open and s.port_state != "open":
             self.health.on_port_state(port, "open", t_rx)
         s.on_chunk(len(data), t_rx)
-        dec = self.decoders[port]
         msgs = dec.feed(data, t_rx)
-        if msgs or self._on_error:
+        if msgs:
             self._decoded(port, s, dec, msgs, t_rx)
+        elif self._on_error:  # no message, but maybe new errors (most chunks: neither)
+            st = dec.stats
+            if st.checksum_errors + st.length_errors + st.parse_errors != self._errors[port]:
+                self._decoded(port, s, dec, msgs, t_rx)
         return msgs
 
     def _decoded(
@@ -354,7 +360,9 @@ class Pipeline:
         and ``last_fix`` (the newest decision on an absolute fix of this vehicle, USBL or
         its own GNSS: ``source``; or None)."""
         counters = counters if counters is not None else self.counters()
-        tracker_counters = self.tracker.counters()
+        tracker_counters = counters.get("tracker")
+        if not isinstance(tracker_counters, dict):
+            tracker_counters = self.tracker.counters()
         sensors = self.health.summary(now)
         for name, summary in sensors.items():
             port = self.ports[name]
@@ -386,11 +394,13 @@ class Pipeline:
             return "no_fix"
         return last.mode
 
-    def counters(self) -> dict[str, Any]:
+    def counters(self, tracker: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The loop's counts and the tracker's counters (``tracker``: those, when the
+        caller has them already)."""
         out: dict[str, Any] = {
             "messages_tracked": self.messages_tracked,
             "solutions": self.solutions,
-            "tracker": self.tracker.counters(),
+            "tracker": self.tracker.counters() if tracker is None else tracker,
         }
         withheld = {n: dict(w) for n, f in self.formatters.items()
                     if (w := getattr(f, "withheld", None))}

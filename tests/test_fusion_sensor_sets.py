@@ -152,6 +152,8 @@ def test_gnss_fixes_reacquire_like_usbl() -> None:
     assert src["reacquired"] == 1 and src["rejected"] == {"gate": 4}  # reacquire_after 5
     assert src["accepted"] == src["received"] - 4
     assert error_m(sols[-1]) < 1.0
+    # each solution says how many times the filter reset (MAVLink's reset_counter)
+    assert sols[0].resets == 0 and sols[-1].resets == 1
 
 
 def _shifted(m: GnssFix, north_m: float) -> GnssFix:
@@ -178,6 +180,24 @@ def test_a_late_dvl_is_not_applied_backwards_over_its_silence() -> None:
     assert max(steps) < 1.2 * SPEED
 
 
+def test_a_first_ping_soon_after_the_start_fix_dead_reckons_from_it() -> None:
+    """The start fix, then the DVL's first ping 2.6 s later (winriver02: an ADCP pinging
+    every 1.3 s): its velocity carries the fix to it, as the paper's dead reckoning does
+    (before: the wait coasted at no velocity, the first solutions 1.3 m behind here, 6.9 m
+    on winriver02's boat at 2.7 m/s); a wait longer than ``dvl_start_gap_s`` is coasted."""
+    for wait_s, moved in ((2.6, True), (8.0, False)):
+        msgs = stream(duration_s=30.0, gnss_until_s=0.5, dvl_from_s=wait_s)
+        _ft, sols = run(msgs)
+        start = next(m for m in msgs if isinstance(m, GnssFix))
+        first = sols[0]
+        n, e, _ = g.geodetic_to_ned(math.radians(first.lat_deg or 0.0),
+                                    math.radians(first.lon_deg or 0.0), 0.0,
+                                    math.radians(start.lat_deg or 0.0),
+                                    math.radians(start.lon_deg or 0.0), 0.0)
+        dr = SPEED * (first.t_valid - start.t_valid)  # 1.3 m, 4 m
+        assert math.hypot(n, e) == pytest.approx(dr if moved else 0.0, abs=0.1)
+
+
 def _distance(a: Solution, b: Solution) -> float:
     n, e, _ = g.geodetic_to_ned(math.radians(b.lat_deg or 0.0), math.radians(b.lon_deg or 0.0),
                                 0.0, math.radians(a.lat_deg or 0.0),
@@ -195,6 +215,22 @@ def test_no_step_at_the_first_bottom_track_ping_after_water_track() -> None:
     steps = [_distance(a, b) - SPEED * (b.t_valid - a.t_valid) for a, b in pairwise(sols)]
     assert max(abs(x) for x in steps) < 0.1
     assert ft.state is not None and ft.state.current_ned_mps[0] == pytest.approx(0.1, abs=0.02)
+
+
+def test_the_current_measured_at_the_bottom_corrects_the_water_track_phase() -> None:
+    """The same descent: the current the bottom-track pings measure corrects the position
+    integrated on the water track before them. The smoothed track has it where it belongs
+    and the forward track bleeds it in (``current_bleed_s``) instead of keeping the error
+    (before: both 19.6 m off to the end, the correction a consider update lost)."""
+    msgs = stream(duration_s=400.0, gnss_until_s=0.5, water_until_s=200.0,
+                  current_ne_mps=(0.1, 0.0))
+    ft, sols = run(msgs, record_for_smoother=True)
+    smoothed = [s for s in ft.smoothed() if s.lat_deg is not None]
+    assert max(error_m(s) for s in smoothed) < 1.5
+    assert error_m(sols[-1]) < 3.0  # 200 s after the first ping: e^-200/60 of 19.6 m, + noise
+    at_ping = [s for s in sols if 199.0 < s.t_valid - T0 < 201.0]
+    assert min(error_m(s) for s in at_ping) > 15.0  # shown bled in, not as a step
+    assert all((s.sigma_north_m or 0.0) > 10.0 for s in at_ping)  # and its sigma says so
 
 
 def test_accepted_fixes_give_solutions_after_the_dvl_stops() -> None:
@@ -240,3 +276,16 @@ def test_a_ship_compass_hdg_is_a_true_heading() -> None:
     ft.on_message(MagneticHeading(T0 + 3, T0 + 3, 100.0, None, None, None))
     decl = magnetic.declination(math.degrees(LAT0), math.degrees(LON0), T0 + 2).deg
     assert math.degrees(ft.ship.heading(T0 + 3) or 0.0) == pytest.approx(100.0 + decl)
+
+
+def test_the_solution_carries_the_velocity_sigma() -> None:
+    """Each fused solution's sigma_speed_mps (MAVLink's speed_accuracy): on the bottom
+    track the DVL's noise plus the scale's and heading bias's share (here mostly the
+    compass's 8 deg prior: 0.07 m/s at 0.5 m/s), larger once the DVL has stopped and the
+    fixes alone hold the velocity."""
+    msgs = stream(duration_s=400.0, gnss_until_s=10.0, gnss_after_s=330.0, dvl_until_s=300.0)
+    _ft, sols = run(msgs)
+    on_dvl = [s.sigma_speed_mps for s in sols if 100.0 < s.t_valid - T0 < 290.0]
+    held = [s.sigma_speed_mps for s in sols if s.t_valid - T0 > 330.0]
+    assert on_dvl and all(x is not None and 0.005 < x < 0.1 for x in on_dvl)
+    assert held and all(x is not None and x > max(on_dvl) for x in held)  # type: ignore[operator]

@@ -123,6 +123,8 @@ def process_noise(f: FusionConfig) -> ekf.ProcessNoise:
         water_vel_mps=f.water_sigma_mps,
         current_rw_mps_per_sqrt_s=f.current_rw_mps_per_sqrt_s,
         vertical_mps=f.dvl_vertical_sigma_mps,
+        vertical_scale=f.dvl_vertical_scale,
+        bleed_s=f.current_bleed_s,
     )
 
 
@@ -839,12 +841,14 @@ class FusionTracker(_TrackerBase):
 
     def _propagate(self, s: ekf.FilterState, t: float, d: _Dvl | None) -> ekf.FilterState:
         m = d.motion if d is not None else None
+        # the first sample since the start may be dead-reckoned back to the fix the filter
+        # started on (the paper's USBL start) over a short wait for the first ping
+        gap = self.fusion.dvl_start_gap_s if s.mode == "" else self.config.dvl_max_gap_s
         if (
             m is not None
             and (m.u_ned is not None or m.u_water is not None)
             and s.mode in ("", "coast")
-            and t - (s.t if s.coasting_since is None else s.coasting_since)
-            > self.config.dvl_max_gap_s
+            and t - (s.t if s.coasting_since is None else s.coasting_since) > gap
         ):
             # the first sample after a silence (or the first of all, long after the fix the
             # filter started on): no DVL says how the vehicle moved meanwhile, so the gap
@@ -1243,7 +1247,7 @@ class FusionTracker(_TrackerBase):
             if fix.surface_h is not None:
                 state = self._surface_height(state, fix.surface_h, m.t_valid)
             return replace(state, rejected=(), t_last_fix=m.t_valid, fixes_since_start=1,
-                           fix_origin=(lat, lon))
+                           fix_origin=(lat, lon), resets=s.resets + 1)
         return replace(s, rejected=recent)
 
     @staticmethod
@@ -1314,12 +1318,17 @@ class FusionTracker(_TrackerBase):
         heading = None
         if d is not None and d.heading_deg is not None:
             heading = (d.heading_deg - s.heading_bias_rad * _R2D) % 360.0
+        lat, lon, h = s.lat_rad, s.lon_rad, s.h_m
+        bn, be, bd = s.bleed_ned_m
+        if bn or be or bd:  # a correction not shown yet: where the track was, sigma covering it
+            lat, lon, h = g.ned_to_geodetic(bn, be, bd, lat, lon, h)
+            sn, se, sd = math.hypot(sn, bn), math.hypot(se, be), math.hypot(sd, bd)
         return Solution(
             t_valid=s.t,
-            lat_deg=s.lat_rad * _R2D,
-            lon_deg=s.lon_rad * _R2D,
-            depth_m=gs - s.h_m,
-            height_ellipsoid_m=s.h_m,
+            lat_deg=lat * _R2D,
+            lon_deg=lon * _R2D,
+            depth_m=gs - h,
+            height_ellipsoid_m=h,
             sigma_north_m=sn,
             sigma_east_m=se,
             sigma_down_m=sd,
@@ -1329,6 +1338,8 @@ class FusionTracker(_TrackerBase):
             vel_ned_mps=s.vel_ned_mps,
             geoid_sep_m=gs,
             mode=mode or self._mode(s, d),
+            sigma_speed_mps=ekf.sigma_speed(s),
+            resets=s.resets,
         )
 
     def finish(self) -> None:

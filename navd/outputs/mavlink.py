@@ -16,15 +16,16 @@ What each frame carries (docs/ardusub.md has the autopilot's side):
   one older than ``max_age_s``: still sent, with every field but the time flagged
   ignored), lat/lon (degE7), ``alt`` = -depth (m above the sea surface), ``vn ve vd`` (m/s),
   ``horiz_accuracy`` = hypot(sigma north, sigma east) (the horizontal DRMS, m),
-  ``vert_accuracy`` = sigma down, ``speed_accuracy`` = the configured figure (navd's
-  solution has no velocity sigma), ``hdop``/``vdop`` = those over ``hdop_scale_m``,
+  ``vert_accuracy`` = sigma down, ``speed_accuracy`` = navd's velocity sigma (the fusion
+  filter's; the configured figure where the tracker has none), ``hdop``/``vdop`` = those
+  over ``hdop_scale_m``,
   ``satellites_visible`` the configured count while fixed, ``yaw`` the heading in cdeg with
   0 sent as 36000 (0 means "no yaw"), configurable ``gps_id``.
 - **GLOBAL_VISION_POSITION_ESTIMATE** (#101) / **ODOMETRY** (#331): the position north,
   east, down of the origin (m), roll, pitch, yaw (rad), the pose covariance's diagonal
-  from the sigmas, ``reset_counter`` bumped on each re-acquisition (a position jump, or
-  ``fused`` again after a loss); ODOMETRY in MAV_FRAME_LOCAL_FRD with the body-frame
-  velocity in MAV_FRAME_BODY_FRD and a quaternion.
+  from the sigmas, ``reset_counter`` bumped on each re-acquisition (the filter's, a
+  position jump, or ``fused`` again after a loss); ODOMETRY in MAV_FRAME_LOCAL_FRD with
+  the body-frame velocity in MAV_FRAME_BODY_FRD and a quaternion.
 - **SET_GPS_GLOBAL_ORIGIN** (#48): once, at the first fused position (altitude 0: the
   sea surface), the origin of the vision path's local frame.
 - **HEARTBEAT** (#0) once a second: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID,
@@ -195,8 +196,14 @@ class MavlinkFormatter:
             round(sol.t_valid * 1e6), self.gps_id, ignore, ms, week, fix,
             round(sol.lat_deg * 1e7), round(_wrap180(sol.lon_deg) * 1e7),  # type: ignore[operator]
             alt or 0.0, (hacc or 0.0) / self.hdop_scale_m, (sd or 0.0) / self.hdop_scale_m,
-            vn, ve, vd, self.speed_accuracy_mps, hacc or 0.0, sd or 0.0, self.satellites, yaw,
+            vn, ve, vd, self._speed_accuracy(sol), hacc or 0.0, sd or 0.0, self.satellites, yaw,
         )  # fmt: skip
+
+    def _speed_accuracy(self, sol: Solution) -> float:
+        """navd's velocity sigma (m/s), or the configured figure where the solution has
+        none (the dead-reckoning tracker)."""
+        sigma = _f(sol.sigma_speed_mps)
+        return sigma if sigma is not None else self.speed_accuracy_mps
 
     @staticmethod
     def _alt(sol: Solution) -> float | None:
@@ -219,7 +226,7 @@ class MavlinkFormatter:
         prev = self._prev
         if prev is None or not fixed:
             return False
-        if not self._prev_fixed:
+        if not self._prev_fixed or sol.resets != prev.resets:  # the filter re-acquired
             return True
         dt = sol.t_valid - prev.t_valid
         v = prev.vel_ned_mps if prev.vel_ned_mps is not None else (0.0, 0.0, 0.0)

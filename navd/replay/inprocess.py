@@ -19,6 +19,7 @@ goes, and the fix decisions until they are final.
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 import time
@@ -50,6 +51,10 @@ SAMPLE_CAP = 2_500
 ZERO = -(1 << 30)
 #: a raw USBL telegram is kept this long (s of receive time) for the decision made on it
 RAW_KEEP_S = 600.0
+#: the tracker's decisions are taken out of its fix log this often (s of dive), those that
+#: are final handed to the products: each pass asks the tracker which are still undecided
+#: (a walk of its history), so not at every solution
+DRAIN_EVERY_S = 10.0
 
 
 # --------------------------------------------------------------------------- bounded series
@@ -137,7 +142,12 @@ class PortTimeline:
         self._n_iv = 0
 
     def on_messages(self, t: float, n: int) -> None:
-        self.messages.add(t, n)
+        b = self.messages  # Bins.add's usual case (a bin that exists) inline: per chunk
+        i = int((t - b.t0) / b.width) if t > b.t0 else 0
+        if i < len(b.counts):
+            b.counts[i] += n
+        else:
+            b.add(t, n)
         self.n_messages += n
         iv = self.intervals
         zero = n - 1  # the messages of one chunk: no time between them
@@ -275,19 +285,19 @@ class TruthErrors:
                 self._flush()
 
     def _read_until(self, t: float) -> None:
-        while not self._eof and (not self._rows or self._rows[-1][0] < t):
-            for _ in range(4096):
-                line = self._f.readline()
-                if not line:
-                    self._eof = True
-                    break
-                v = line.split(",")
-                if len(v) < 3:
-                    continue
-                row = tuple(float(v[c]) for c in self._cols)
-                if self._depth_col is not None:
-                    row += (float(v[self._depth_col]),)
-                self._rows.append(row)
+        cols = [*self._cols] + ([self._depth_col] if self._depth_col is not None else [])
+        pick = operator.itemgetter(*cols)
+        upto = max(max(cols), 2) + 1  # the columns after the last one read stay unsplit
+        rows = self._rows
+        while not self._eof and (not rows or rows[-1][0] < t):
+            lines = self._f.readlines(1 << 18)  # a few thousand rows
+            if not lines:
+                self._eof = True
+                break
+            for line in lines:
+                v = line.split(",", upto)
+                if len(v) >= 3:
+                    rows.append(tuple(map(float, pick(v))))
 
     def _flush(self) -> None:
         import numpy as np
@@ -467,6 +477,7 @@ class ReplayCollector(Listener):
         kind = {n: drivers.sensor_kind(p.driver, p.options) for n, p in pipeline.ports.items()}
         self._usbl_ports = {n for n, k in kind.items() if k == "usbl"}
         self._dvl_ports = {n for n, k in kind.items() if k == "dvl"}
+        self._watched = self._usbl_ports | self._dvl_ports  # whose messages it looks into
         self.dr = dead_reckoning
         self.dvl_frames: dict[str, set[str]] = {}
         self.modes: dict[str, int] = {}
@@ -494,15 +505,17 @@ class ReplayCollector(Listener):
     def on_messages(self, port: str, t_rx: float, msgs: list[Message]) -> None:
         n = len(msgs)
         self.counts[port] += n
-        self._port_timeline(port, t_rx).on_messages(t_rx, n)
-        if port in self._usbl_ports:
-            for m in msgs:
-                if type(m) is UsblFix:
-                    self._on_raw_fix(m)
-        if port in self._dvl_ports:
-            for m in msgs:
-                if type(m) is DvlVelocity:
-                    self.dvl_frames.setdefault(port, set()).add(m.vel_frame)
+        tl = self.timeline[port] if self.t0 is not None else self._port_timeline(port, t_rx)
+        tl.on_messages(t_rx, n)
+        if port in self._watched:
+            if port in self._usbl_ports:
+                for m in msgs:
+                    if type(m) is UsblFix:
+                        self._on_raw_fix(m)
+            if port in self._dvl_ports:
+                for m in msgs:
+                    if type(m) is DvlVelocity:
+                        self.dvl_frames.setdefault(port, set()).add(m.vel_frame)
         if self.dr is not None:
             on_message, keep = self.dr.on_message, self.products.dr_solution
             sample = self.plot.dr if self.sampling else None
@@ -524,8 +537,7 @@ class ReplayCollector(Listener):
         for target, data in outputs:
             self.products.output(target, data)
         if self._records and sol.t_valid >= self._next_drain:
-            self.drain_fixes()
-            self._next_drain = sol.t_valid + 1.0
+            self.drain_due(sol.t_valid)
 
     def on_error(self, port: str, t_rx: float, n: int) -> None:
         self._port_timeline(port, t_rx).on_errors(t_rx, n)
@@ -547,6 +559,13 @@ class ReplayCollector(Listener):
             _t, old = self._raw_order.popleft()
             if old in self._raw and self._raw[old].t_rx < horizon:
                 del self._raw[old]
+
+    def drain_due(self, t: float) -> None:
+        """:meth:`drain_fixes` when :data:`DRAIN_EVERY_S` have passed since the last
+        pass (``t``: a solution's ``t_valid`` or a chunk's ``t_rx``)."""
+        if self._records and t >= self._next_drain:
+            self.drain_fixes()
+            self._next_drain = t + DRAIN_EVERY_S
 
     def drain_fixes(self, final: bool = False) -> None:
         """Take the decisions out of the tracker's fix log (all but its newest, which its
@@ -667,10 +686,12 @@ def replay_in_process(
         if t_first is None:
             t_first = t_rx
         t_last = t_rx
-        for msg in decode(port, data, t_rx):
-            track(port, msg)
-        if n_chunks % 512 == 0:
-            col.drain_fixes()
+        msgs = decode(port, data, t_rx)
+        if msgs:  # most chunks complete nothing
+            for msg in msgs:
+                track(port, msg)
+        if not n_chunks & 511:
+            col.drain_due(t_rx)
             if progress is not None:
                 progress.update(t_rx - t_first, sum(col.counts.values()),
                                 time.perf_counter() - wall0)
